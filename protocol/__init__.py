@@ -2,7 +2,8 @@
 
 Shared by the host station (`rover_hil`) and the emulated boards (`firmware_sim`). The
 message table in `protocol.messages` is the single source of truth; `SPEC.md` and
-`vectors.json` are generated from it (`python -m protocol.spec`, `python -m protocol.vectors`).
+`vectors.json` are generated from it (`python -m protocol.spec`, `python -m protocol.vectors`),
+and so is the CAN mapping (`protocol.can`) with its DBC file (`python -m protocol.dbc`).
 
     >>> from protocol import encode, FrameDecoder
     >>> wire = encode("HEARTBEAT", {"time_s": 1.5}, seq=7)
@@ -11,6 +12,7 @@ message table in `protocol.messages` is the single source of truth; `SPEC.md` an
 """
 
 from .budget import LinkBudget, link_budget
+from .can import CanBudget, CanDecoder, can_budget, encode_can
 from .codec import (
     COUNTERS,
     Frame,
@@ -18,6 +20,7 @@ from .codec import (
     FrameError,
     SequenceTracker,
     decode,
+    decode_raw_values,
     encode,
     encode_payload,
 )
@@ -45,6 +48,11 @@ from .messages import (
 
 __all__ = [
     "COUNTERS",
+    "CanBudget",
+    "CanDecoder",
+    "can_budget",
+    "decode_raw_values",
+    "encode_can",
     "MAX_FRAME_LEN",
     "MAX_PAYLOAD_LEN",
     "MAX_STUFFED_LEN",

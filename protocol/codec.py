@@ -138,6 +138,13 @@ def encode_payload(name: str, fields: Mapping[str, float | int]) -> list[int]:
     return _codec(name).raw_values(fields)
 
 
+def decode_raw_values(name: str, raws: Iterable[int]) -> dict[str, float | int]:
+    """The SI field values of raw integers in field order (the inverse of `encode_payload`)."""
+    codec = _codec(name)
+    return {field: raw if counts is None else raw / counts
+            for field, raw, counts in zip(codec.names, raws, codec.counts, strict=True)}
+
+
 def encode(name: str, fields: Mapping[str, float | int], seq: int) -> bytes:
     """Wire bytes of one message: ``COBS(header + payload + CRC) + b"\\x00"``.
 
