@@ -49,10 +49,10 @@ from protocol import (
     FrameError,
     WheelMask,
     decode,
-    encode,
     link_budget,
     wheel_field_names,
 )
+from protocol.wire_format import SERIAL
 
 from .actuators import DutyOutput, Watchdog
 from .config import BoardConfig
@@ -144,8 +144,10 @@ class Board:
     feeds received bytes to `receive` and calls `poll` by `next_deadline`."""
 
     def __init__(self, config: BoardConfig, plant, send: Callable[[bytes], None], now: float, *,
-                 max_telemetry_rate_hz: float | None = None):
+                 max_telemetry_rate_hz: float | None = None, wire_format=SERIAL):
         self.config = config
+        # What `send` gets per message: serial frame bytes, or CAN frames (protocol.wire_format).
+        self._encode = wire_format.encode
         self.plant = plant
         self._send_bytes = send
         self.lockstep = config.time_mode == "lockstep"
@@ -231,6 +233,19 @@ class Board:
                 header = cobs.decode(chunk)
                 self._nack(int.from_bytes(header[2:4], "little"), header[1], code)
             return
+        self.handle(frame, now)
+
+    def receive_can(self, decoder, messages, now: float) -> None:
+        """CAN frames from the bus, in order; ``decoder`` (a `protocol.CanDecoder` for the
+        board's node) assembles them. Bad frames are counted there, never answered."""
+        for message in messages:
+            frame = decoder.feed(message)
+            if frame is not None:
+                self.handle(frame, now)
+
+    def handle(self, frame, now: float) -> None:
+        """One intact message from the host."""
+        counters = self.counters
         counters.frames_rx += 1
         kind = frame.msg_type
         if kind == "SET_DUTY":
@@ -349,7 +364,7 @@ class Board:
     # ---- bytes out -----------------------------------------------------------------------
 
     def _send(self, name: str, fields: dict) -> None:
-        wire = encode(name, fields, self.seq)
+        wire = self._encode(name, fields, self.seq)
         self.seq = (self.seq + 1) & 0xFFFF
         self.counters.frames_tx += 1
         self._send_bytes(wire)

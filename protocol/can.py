@@ -255,11 +255,17 @@ class CanDecoder:
         self.incomplete_messages = 0
         self.stray_segments = 0
         self.foreign_frames = 0
+        self.foreign_bytes = 0
         self.bytes_discarded = 0
 
     @property
     def counters(self) -> dict[str, int]:
         return {name: getattr(self, name) for name in (*CAN_COUNTERS, "bytes_discarded")}
+
+    @property
+    def buffered_bytes(self) -> int:
+        """Data bytes of messages whose last segment has not come yet."""
+        return sum(len(piece) for _, _, pieces in self._partial.values() for piece in pieces)
 
     def segment_for(self, frame) -> Segment | None:
         if frame.is_extended_id or frame.is_remote_frame or frame.is_error_frame:
@@ -273,6 +279,7 @@ class CanDecoder:
         segment = self.segment_for(frame)
         if segment is None:
             self.foreign_frames += 1
+            self.foreign_bytes += len(frame.data or b"")
             return None
         self.can_frames += 1
         data = bytes(frame.data)

@@ -11,12 +11,14 @@ Log format (CSV, one header line, then one row per event, in the order they happ
 - ``msg_type``: the message name (``TELEMETRY``, ``SET_DUTY``…); blank on error rows.
 - ``seq``: the frame's sequence number.
 - ``seq_gap``: rx frames only: frames missing before this one, by the board's seq.
-- ``bytes``: bytes on the wire: the frame with its delimiter, or on an error row the
-  bytes discarded (their sum over error rows is the decoder's ``bytes_discarded``).
+- ``bytes``: bytes on the wire: the frame with its delimiter (over CAN: the data bytes of
+  the message's CAN frames), or on an error row the bytes discarded (their sum over error
+  rows is the decoder's ``bytes_discarded``).
 - ``error``: on rx error rows, what was wrong: ``crc_errors``, ``framing_errors``,
   ``oversize_frames``, ``version_errors``, ``unknown_type``, ``length_errors`` (the
   `protocol.FrameDecoder` counters), or ``discarded`` for the rest of an oversize run;
-  on event rows, the event.
+  over CAN ``length_errors``, ``incomplete_messages``, ``stray_segments`` (the
+  `protocol.CanDecoder` counters); on event rows, the event.
 - then every field of every message (protocol/SPEC.md), decoded to SI (the values the
   wire carries, quantised, also for tx rows), blank where the message has no such field;
   ``time_s`` is the sender's clock (the board's in TELEMETRY, FAULT and HEARTBEAT);
@@ -25,6 +27,8 @@ Log format (CSV, one header line, then one row per event, in the order they happ
 
 Nothing received is silently dropped: every byte read is in a good frame, on an error
 row, idle fill (bare delimiters) or still buffered, and `Recorder.summary` adds them up.
+Over CAN, frames for other nodes (a shared bus) are counted as ``foreign_frames``; the
+python-can log (``drive --can-log``) has them all.
 """
 
 from __future__ import annotations
@@ -35,9 +39,10 @@ import json
 import time
 from collections import Counter
 
-from protocol import COUNTERS, MESSAGES, FrameDecoder, SequenceTracker, decode
+from protocol import MESSAGES, SequenceTracker
+from protocol.wire_format import SERIAL
 
-ERROR_COUNTERS = tuple(c for c in COUNTERS if c not in ("frames_ok", "bytes_discarded"))
+ERROR_COUNTERS = SERIAL.error_counters
 
 BASE_COLUMNS = ("wall_time_s", "direction", "msg_type", "seq", "seq_gap", "bytes", "error")
 
@@ -66,7 +71,7 @@ class Recorder:
     """
 
     def __init__(self, stream: io.TextIOBase | None = None, diagnostic_names=(),
-                 clock=time.monotonic, start_time: float | None = None):
+                 clock=time.monotonic, start_time: float | None = None, wire_format=SERIAL):
         self.columns = log_columns(diagnostic_names)
         self._index = {name: i for i, name in enumerate(self.columns)}
         self._diagnostic_names = tuple(diagnostic_names)
@@ -81,8 +86,13 @@ class Recorder:
             self._writer.writerow(self.columns)
         self.clock = clock
         self.start_time = clock() if start_time is None else start_time
-        self.decoder = FrameDecoder()
-        self._error_counts = [0] * len(ERROR_COUNTERS)
+        self.wire_format = wire_format
+        self.decoder = wire_format.decoder()
+        self._error_names = wire_format.error_counters
+        self._error_counts = [0] * len(self._error_names)
+        if wire_format.name == "can":
+            self.receive = self._receive_can
+        self.frames_tx_wire = 0  # serial frames or CAN frames
         self.sequence = SequenceTracker()
         self._pending: list[tuple] = []
         self._discard_carry = 0  # bytes of an oversize run not yet on an error row
@@ -121,10 +131,7 @@ class Recorder:
             start = end
             discarded = decoder.bytes_discarded - before
             if discarded:  # every decoder error discards bytes: only then look for which
-                counts = [getattr(decoder, c) for c in ERROR_COUNTERS]
-                changed = [c for c, now, old in zip(ERROR_COUNTERS, counts, self._error_counts,
-                                                    strict=True) if now != old]
-                self._error_counts = counts
+                changed = self._changed_error_counters()
                 if changed:
                     self._error_row(wall_time_s, "+".join(changed), discarded)
                 else:  # the rest of an oversize run: one row for it when its delimiter comes
@@ -132,6 +139,35 @@ class Recorder:
                     if data[end - 1] == 0:
                         self._error_row(wall_time_s, "discarded", 0)
             for frame in got:
+                gap = self.sequence.update(frame.seq)
+                self.rx_by_type[frame.msg_type] += 1
+                self.good_frame_bytes_rx += len(frame.raw)
+                pending.append((wall_time_s, "rx", frame, gap))
+                frames.append(frame)
+        return frames
+
+    def _changed_error_counters(self) -> list[str]:
+        counts = [getattr(self.decoder, c) for c in self._error_names]
+        changed = [c for c, now, old in zip(self._error_names, counts, self._error_counts,
+                                            strict=True) if now != old]
+        self._error_counts = counts
+        return changed
+
+    def _receive_can(self, messages, wall_time_s: float | None = None) -> list:
+        """Decode received CAN frames (python-can Messages); return the completed messages."""
+        if not messages:
+            return []
+        if wall_time_s is None:
+            wall_time_s = self.now()
+        decoder, pending, frames = self.decoder, self._pending, []
+        for message in messages:
+            self.bytes_rx += len(message.data)
+            before = decoder.bytes_discarded
+            frame = decoder.feed(message)
+            discarded = decoder.bytes_discarded - before
+            if discarded:
+                self._error_row(wall_time_s, "+".join(self._changed_error_counters()), discarded)
+            if frame is not None:
                 gap = self.sequence.update(frame.seq)
                 self.rx_by_type[frame.msg_type] += 1
                 self.good_frame_bytes_rx += len(frame.raw)
@@ -152,7 +188,8 @@ class Recorder:
         if wall_time_s is None:
             wall_time_s = self.now()
         self.frames_tx += 1
-        self.bytes_tx += len(wire)
+        self.frames_tx_wire += self.wire_format.wire_frames(wire)
+        self.bytes_tx += self.wire_format.wire_bytes(wire)
         self._pending.append((wall_time_s, "tx", wire, diagnostics))
 
     def sent_idle(self, count: int) -> None:
@@ -170,9 +207,10 @@ class Recorder:
         pending, self._pending = self._pending, []
         writer = self._writer
         width = len(self.columns)
+        decode_sent = self.wire_format.decode_sent
         for wall_time_s, direction, item, extra in pending:
             if direction == "tx":
-                frame = decode(item)
+                frame = item = decode_sent(item)
                 self.tx_by_type[frame.msg_type] += 1
             if writer is None:
                 continue
@@ -186,8 +224,9 @@ class Recorder:
                     for name, value in extra.items():
                         row[self._index[name]] = value
             else:
+                frame = item
                 if direction == "rx":
-                    frame, row[4] = item, extra
+                    row[4] = extra
                 row[1], row[2], row[3], row[5] = direction, frame.msg_type, frame.seq, len(frame.raw)
                 for name, column in self._message_index[frame.msg_type]:
                     row[column] = frame.fields[name]
@@ -221,7 +260,9 @@ class Recorder:
             "frames_tx": self.frames_tx,
             "bytes_rx": self.bytes_rx,
             "bytes_tx": self.bytes_tx,
-            **{name: getattr(d, name) for name in ERROR_COUNTERS},
+            # The serial counters stay in a CAN summary (as 0) so that both read alike.
+            **{name: getattr(d, name, 0)
+               for name in dict.fromkeys((*ERROR_COUNTERS, *self._error_names))},
             "bytes_discarded": d.bytes_discarded,
             "bytes_idle": idle,
             "bytes_buffered": d.buffered_bytes,
@@ -236,4 +277,7 @@ class Recorder:
             "tx_by_type": dict(sorted(self.tx_by_type.items())),
             "events": dict(sorted(self.events.items())),
         }
+        if self.wire_format.name == "can":  # bytes_idle: frames for other nodes
+            summary.update(can_frames_rx=d.can_frames, can_frames_tx=self.frames_tx_wire,
+                           foreign_frames=d.foreign_frames)
         return summary

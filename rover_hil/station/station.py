@@ -1,7 +1,11 @@
 """The host station: handshake, then a loop driven by telemetry arrival.
 
-Start-up: flush stale input, send IDENTIFY_REQUEST (preceded by one 0x00 to flush the
-board's receiver) until IDENTIFY_RESPONSE comes, then CONFIGURE (telemetry rate,
+The station handles messages; the transport's ``wire_format`` (serial frames or CAN
+frames, `protocol.wire_format`) is the only thing that differs between the RS-232C and
+the CAN link.
+
+Start-up: flush stale input, send IDENTIFY_REQUEST (on a serial link preceded by one 0x00
+to flush the board's receiver) until IDENTIFY_RESPONSE comes, then CONFIGURE (telemetry rate,
 watchdog timeout) until ACK. Then the loop: each TELEMETRY becomes an `Observation`, the
 controller turns it into four duties, and a SET_DUTY goes back at once; the log rows are
 written after the command is out, while the boards work.
@@ -32,7 +36,6 @@ from protocol import (
     ErrorCode,
     ExternalVelocityFlags,
     FaultFlags,
-    encode,
     wheel_field_names,
 )
 
@@ -109,6 +112,10 @@ class Station:
     def __init__(self, transport: Transport, controller: Controller, recorder: Recorder,
                  config: StationConfig = StationConfig(), progress=None):
         self.transport = transport
+        self.wire_format = transport.wire_format
+        if recorder.wire_format.name != self.wire_format.name:
+            raise ValueError(f"the recorder decodes {recorder.wire_format.name} frames, the "
+                             f"transport carries {self.wire_format.name} frames")
         # progress(board_seconds_done, board_seconds_total), called about once a second.
         self.progress = progress
         self._next_progress_wall_s = 0.0
@@ -148,7 +155,7 @@ class Station:
 
     def _send(self, name: str, fields: dict, diagnostics=None) -> int:
         seq = self.seq
-        self._write(encode(name, fields, seq), diagnostics)
+        self._write(self.wire_format.encode(name, fields, seq), diagnostics)
         self.seq = (seq + 1) & 0xFFFF
         return seq
 
@@ -200,14 +207,25 @@ class Station:
         return identity
 
     def _write_idle(self) -> None:
+        idle = self.wire_format.idle
+        if idle is None:
+            return
         try:
-            self.transport.write(b"\x00")
+            self.transport.write(idle)
         except TransportError as exc:
             raise StationError(str(exc)) from None
-        self.recorder.sent_idle(1)
+        self.recorder.sent_idle(len(idle))
 
     def _silence_reason(self, name: str, waited_s: float) -> str:
         summary = self.recorder.summary()
+        if self.wire_format.name == "can" and summary["frames_rx"] == 0:
+            node = self.wire_format.board_node
+            seen = summary["foreign_frames"] + summary["can_frames_rx"]
+            traffic = (f"{seen} frames were on the bus, none from board node {node}"
+                       if seen else "nothing was on the bus")
+            return (f"no board node {node} answered on {name} within {waited_s:g} s ({traffic}): "
+                    "is a board, or `rover-hil emulate --link can`, on that bus, at this bitrate "
+                    "and node number?")
         if summary["bytes_rx"] == 0:
             return (f"nothing answered on {name} within {waited_s:g} s: is a board, or "
                     "`rover-hil emulate`, running on that port, at this baud rate?")
@@ -394,6 +412,7 @@ class Station:
 
     def summary(self) -> dict:
         summary = self.recorder.summary()
+        summary["link"] = self.wire_format.name
         wall = ((self._wall_end or time.monotonic()) - self._wall_start
                 if self._wall_start is not None else 0.0)
         duration = (self.last_time_s - self.first_time_s) if self.first_time_s is not None else 0.0
@@ -415,6 +434,9 @@ class Station:
             "stopped_by": self.stopped_by or "duration",
             "fault": self.fault,
         })
+        bus_load = getattr(self.transport, "bus_load", None)
+        if bus_load is not None:
+            summary["bus"] = bus_load(board_time_s=duration, wall_time_s=wall)
         return summary
 
 

@@ -4,6 +4,9 @@
   ``socket://``, ``rfc2217://``, ``spy://``, ``loop://``).
 - `PtyTransport`: the master end of a new pseudo-terminal (what ``rover-hil emulate``
   listens on); its ``slave_path`` is the port a host opens.
+- `can_bus.CanTransport`: any python-can bus (socketcan, slcan, socketcand, pcan, kvaser,
+  ...); it carries CAN frames rather than bytes (imported on demand: python-can is only
+  loaded by programs that use CAN).
 - `TransportWrapper`: forwards everything; `CorruptingTransport` is one that injects
   seeded line noise (bit flips, truncated and dropped frames, garbage, oversize runs).
 """

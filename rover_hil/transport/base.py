@@ -9,6 +9,8 @@ from __future__ import annotations
 
 from abc import ABC, abstractmethod
 
+from protocol.wire_format import SERIAL
+
 
 class TransportError(Exception):
     """A link that cannot be opened or used; the message is one sentence for the user."""
@@ -19,14 +21,16 @@ class TransportTimeout(TransportError):
 
 
 class Transport(ABC):
-    """A bidirectional byte stream.
+    """A bidirectional link: a byte stream, or for a frame-based link (CAN) a stream of frames.
 
-    ``read`` returns as soon as at least one byte is available (at most ``max_bytes``)
-    or ``b""`` once ``timeout_s`` has passed; ``write`` sends all of ``data`` or raises
-    `TransportError`. Implementations never buffer without bound.
+    ``read`` returns as soon as at least one unit is available (at most ``max_bytes``)
+    or an empty sequence once ``timeout_s`` has passed; ``write`` sends all of ``data`` or
+    raises `TransportError`. Implementations never buffer without bound. ``wire_format``
+    (`protocol.wire_format`) says what the units are and how messages map onto them.
     """
 
     name: str = "transport"
+    wire_format = SERIAL
 
     @abstractmethod
     def read(self, max_bytes: int, timeout_s: float) -> bytes:
@@ -59,6 +63,7 @@ class TransportWrapper(Transport):
     def __init__(self, inner: Transport):
         self.inner = inner
         self.name = inner.name
+        self.wire_format = inner.wire_format
 
     def read(self, max_bytes: int, timeout_s: float) -> bytes:
         return self.inner.read(max_bytes, timeout_s)
