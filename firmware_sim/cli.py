@@ -11,11 +11,17 @@ import json
 
 import click
 
+from rover_hil.cli.can_options import CanSettings, can_bus_options, can_settings_from
+
 from .config import BoardConfig
 from .emulator import EmulatorError, ServeOptions, serve
 
 
 @click.command()
+@click.option("--link", type=click.Choice(("serial", "can")), default="serial", show_default=True,
+              help="The host link: RS-232C frames on a serial port or pty, or CAN frames on a "
+                   "python-can bus (with no --can-interface: an emulated SLCAN USB-CAN adapter "
+                   "on a new pty, for python-can's slcan driver).")
 @click.option("--pty", "use_pty", is_flag=True,
               help="Listen on a new pseudo-terminal (the default); prints its /dev/pts/N.")
 @click.option("--port", default=None, metavar="PATH",
@@ -51,12 +57,20 @@ from .emulator import EmulatorError, ServeOptions, serve
               help='Write {"port", "pid", "plant_pid", ...} as JSON here once accepting bytes.')
 @click.option("--stats-file", type=click.Path(dir_okay=False), default=None,
               help="Write the boards' counters as JSON here on exit.")
+@can_bus_options
 @click.option("--json", "as_json", is_flag=True, help="Print the exit statistics as JSON.")
-def emulate(use_pty, port, baud, pace, lockstep, terrain, scenario, suspension, seed, control_period,
-            telemetry_rate, watchdog, truth_log, ready_file, stats_file, as_json):
+def emulate(link, use_pty, port, baud, pace, lockstep, terrain, scenario, suspension, seed,
+            control_period, telemetry_rate, watchdog, truth_log, ready_file, stats_file, as_json,
+            **can_kwargs):
     """Emulated rover boards and the plant behind them, until SIGINT or SIGTERM."""
+    can_settings = can_settings_from(can_kwargs)
     if use_pty and port:
         raise click.UsageError("give either --pty or --port, not both")
+    if link == "can" and (use_pty or port or pace):
+        raise click.UsageError("--pty, --port and --pace are for --link serial; a CAN bus is "
+                               "--can-interface/--can-channel")
+    if link == "serial" and can_settings != CanSettings(options={}):
+        raise click.UsageError("the --can-* options need --link can")
     if scenario is not None:
         terrain = scenario
     try:
@@ -67,7 +81,7 @@ def emulate(use_pty, port, baud, pace, lockstep, terrain, scenario, suspension, 
         raise click.UsageError(str(exc)) from None
     options = ServeOptions(port=port, baud=baud, pace=pace, terrain=terrain,
                            suspension=suspension, truth_log=truth_log, ready_file=ready_file,
-                           stats_file=stats_file)
+                           stats_file=stats_file, link=link, can=can_settings)
     try:
         stats = serve(config, options, announce=lambda text: click.echo(text))
     except EmulatorError as exc:

@@ -151,6 +151,8 @@ class ServeOptions:
     ready_file: str | None = None
     stats_file: str | None = None
     plant_start_timeout_s: float = 300.0
+    link: str = "serial"  # or "can"
+    can: object = None  # rover_hil.cli.can_options.CanSettings, for link "can"
 
 
 def reduce_timer_slack() -> bool:
@@ -201,7 +203,13 @@ def serve(config: BoardConfig, options: ServeOptions, announce=print) -> dict:
     stats: dict = {}
     try:
         # The port first: it fails fast (missing, busy), the plant's start-up is slow.
-        if options.port is None:
+        reach: dict = {}
+        if options.link == "can":
+            from .can_emulator import open_board_bus
+
+            transport, reach = open_board_bus(options.can, options.can.log)
+            paced = False
+        elif options.port is None:
             transport = PtyTransport(options.baud)
             paced = True if options.pace is None else options.pace
         else:
@@ -210,16 +218,27 @@ def serve(config: BoardConfig, options: ServeOptions, announce=print) -> dict:
         plant = PlantLink(terrain=options.terrain, suspension=options.suspension,
                           dt_s=options.plant_dt_s, truth_log=options.truth_log)
         plant.wait_ready(options.plant_start_timeout_s)
-        emulator = Emulator(transport, config, plant, baud=options.baud, paced=paced)
-        port = transport.slave_path if isinstance(transport, PtyTransport) else options.port
-        info = {"port": port, "pid": os.getpid(), "plant_pid": plant.pid, "baud": options.baud,
-                "paced": paced, "time_mode": config.time_mode, "seed": config.seed,
-                "terrain": options.terrain, "truth_log": options.truth_log}
+        if options.link == "can":
+            from .can_emulator import CanEmulator
+
+            emulator = CanEmulator(transport, config, plant, bitrate=transport.bitrate)
+            port = reach["port"]
+            where = (f"CAN node {reach['can_node']} via {reach['can_interface']} on "
+                     f"{reach['can_channel']}, {transport.bitrate} bit/s")
+        else:
+            emulator = Emulator(transport, config, plant, baud=options.baud, paced=paced)
+            port = transport.slave_path if isinstance(transport, PtyTransport) else options.port
+            where = f"{port} ({options.baud} baud, {'paced' if paced else 'unpaced'}"
+        info = {"port": port, "link": options.link, "pid": os.getpid(), "plant_pid": plant.pid,
+                "baud": options.baud, "paced": paced, "time_mode": config.time_mode,
+                "seed": config.seed, "terrain": options.terrain, "truth_log": options.truth_log,
+                **reach}
         if options.ready_file:
             _write_json_atomically(options.ready_file, info)
-        pacing = f"{options.baud} baud, {'paced' if paced else 'unpaced'}"
-        announce(f"rover-hil boards listening on {port} ({config.time_mode}, {pacing}, "
-                 f"terrain {options.terrain}, seed {config.seed}; plant pid {plant.pid})")
+        if options.link == "can":
+            where = f"{where} ({config.time_mode}"
+        announce(f"rover-hil boards listening on {where}, terrain {options.terrain}, "
+                 f"seed {config.seed}; plant pid {plant.pid})")
         phase = "running"
         emulator.run()
     except _Shutdown:

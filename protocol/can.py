@@ -32,6 +32,7 @@ link liveness that does not feed it.
 
 from __future__ import annotations
 
+import operator
 import struct
 from collections.abc import Iterable
 from dataclasses import dataclass
@@ -192,6 +193,8 @@ for _segment in SEGMENTS:
 
 def message_segments(name: str, sender: str) -> tuple[Segment, ...]:
     """The segments of message ``name`` as ``sender`` ("host" or "board") sends it."""
+    if sender not in SIDES:
+        raise ValueError(f"sender must be one of {SIDES}, not {sender!r}")
     direction = HOST_TO_BOARD if sender == HOST else BOARD_TO_HOST
     try:
         return _BY_MESSAGE[(name, direction)]
@@ -209,6 +212,7 @@ def encode_can(name: str, fields, seq: int, sender: str,
                board_node: int = DEFAULT_BOARD_NODE) -> tuple[tuple[int, bytes], ...]:
     """The (11-bit identifier, data) frames of one message, in the order they go out."""
     _check_node(board_node)
+    seq = operator.index(seq)
     if not 0 <= seq < SEQ_MODULUS:
         raise ValueError(f"{name}: seq={seq!r} outside [0, {SEQ_MODULUS - 1}]")
     raws = encode_payload(name, fields)
@@ -229,6 +233,7 @@ CAN_COUNTERS = (
     "incomplete_messages",  # partial messages dropped: a segment went missing
     "stray_segments",  # a segment out of order, with a wrong tag, or with no message begun
     "foreign_frames",  # other identifiers, extended, remote or error frames: not ours
+    "duplicate_segments",  # an exact repeat of the segment just taken: ignored
 )
 
 
@@ -248,12 +253,14 @@ class CanDecoder:
         self.board_node = _check_node(board_node)
         wanted = BOARD_TO_HOST if receiver == HOST else HOST_TO_BOARD
         self._segments = {s.can_id(board_node): s for s in SEGMENTS if s.direction == wanted}
-        self._partial: dict[str, tuple[int, list]] = {}  # message -> (seq, raw values so far)
+        # message -> (seq, raw values so far, the data of the segments so far)
+        self._partial: dict[str, tuple[int, list[int], list[bytes]]] = {}
         self.frames_ok = 0
         self.can_frames = 0
         self.length_errors = 0
         self.incomplete_messages = 0
         self.stray_segments = 0
+        self.duplicate_segments = 0
         self.foreign_frames = 0
         self.foreign_bytes = 0
         self.bytes_discarded = 0
@@ -289,12 +296,17 @@ class CanDecoder:
             self._discard(name, data)
             return None
         values = segment.layout.unpack(data)
+        partial = self._partial.get(name)
+        if partial is not None and len(partial[2]) == segment.index + 1 and partial[2][-1] == data:
+            # CAN's one known double reception (an error in the last EOF bit makes the sender
+            # repeat a frame the receiver already took): not a loss.
+            self.duplicate_segments += 1
+            return None
         if segment.index == 0:
             if name in self._partial:  # the previous one never got its last segment
                 self._discard(name, b"")
             partial = (values[0], [0] * len(MESSAGES[name].fields), [data])
         else:
-            partial = self._partial.get(name)
             if (partial is None or len(partial[2]) != segment.index
                     or values[0] != partial[0] & 0xFF):
                 self.stray_segments += 1

@@ -16,6 +16,19 @@ from fractions import Fraction
 from pathlib import Path
 
 from .budget import link_budget
+from .can import (
+    BOARD,
+    CAN_MAX_DLC,
+    DEFAULT_BOARD_NODE,
+    HOST,
+    MAX_BOARD_NODE,
+    NODE_BITS,
+    SEGMENTS,
+    SEQ,
+    SEQ_TAG,
+    can_budget,
+    message_segments,
+)
 from .framing import (
     CRC_INIT,
     DELIMITER,
@@ -31,10 +44,23 @@ from .framing import (
     wire_len,
 )
 from .generated import generated_file_main
-from .messages import MEMBER_DOCS, MESSAGE_LIST, VALUE_TYPES, WHEELS, Field, Message
+from .messages import (
+    BOARD_TO_HOST,
+    BOTH_WAYS,
+    HOST_TO_BOARD,
+    MEMBER_DOCS,
+    MESSAGE_LIST,
+    VALUE_TYPES,
+    WHEELS,
+    Field,
+    Message,
+)
 
 SPEC_PATH = Path(__file__).with_name("SPEC.md")
 BUDGET_BAUDS = (57_600, 115_200, 230_400, 460_800, 921_600, 1_000_000)
+CAN_BITRATES = (125_000, 250_000, 500_000, 1_000_000)
+CAN_FRAMES_TITLE = "CAN frames"
+CAN_LOAD_RATE_HZ = 100  # the default control period, 10 ms
 
 
 def format_number(value: float) -> str:
@@ -76,6 +102,18 @@ def _table(header: list[str], rows: list[list[str]]) -> list[str]:
     return lines
 
 
+def _can_senders(message: Message) -> tuple[str, ...]:
+    return {HOST_TO_BOARD: (HOST,), BOARD_TO_HOST: (BOARD,), BOTH_WAYS: (HOST, BOARD)}[
+        message.direction]
+
+
+def _can_frame_count(message: Message) -> str:
+    counts = {len(message_segments(message.name, side)) for side in _can_senders(message)}
+    [count] = counts  # both ways: the same layout each way
+    frames = f"{count} CAN frame{'s' if count > 1 else ''}"
+    return f"{frames} each way" if message.direction == BOTH_WAYS else frames
+
+
 def _message_section(message: Message) -> list[str]:
     lines = [
         f"### {message.name} (0x{message.type_id:02X})",
@@ -83,7 +121,8 @@ def _message_section(message: Message) -> list[str]:
         f"{message.description}",
         "",
         f"Direction: {message.direction}. Payload {message.payload_size} bytes, "
-        f"{wire_len(message.payload_size)} bytes on the wire (worst case).",
+        f"{wire_len(message.payload_size)} bytes on the wire (worst case); "
+        f"{_can_frame_count(message)} (see [{CAN_FRAMES_TITLE}](#{_anchor(CAN_FRAMES_TITLE)})).",
         "",
     ]
     if not message.fields:
@@ -154,6 +193,125 @@ def _link_budget_section() -> list[str]:
             ]
         )
     header = ["baud", "exchange ms", "lockstep exchanges/s", "full-duplex exchanges/s"]
+    return [*lines, *_table(header, rows), ""]
+
+
+def _hex_span(low: int, high: int) -> str:
+    return f"0x{low:02X}" if low == high else f"0x{low:02X}–0x{high:02X}"
+
+
+def _can_section() -> list[str]:
+    node = DEFAULT_BOARD_NODE
+    blocks: list[tuple[str, int, int]] = []  # (message, first function, last function)
+    for segment in SEGMENTS:
+        if blocks and blocks[-1][0] == segment.message:
+            blocks[-1] = (segment.message, blocks[-1][1], segment.function)
+        else:
+            blocks.append((segment.message, segment.function, segment.function))
+    priorities = ", ".join(f"{name} {_hex_span(low, high)}" for name, low, high in blocks)
+    example = next(s for s in SEGMENTS if s.message == "SET_DUTY")
+    lines = [
+        "## CAN variant",
+        "",
+        "The same messages, fields and raw integers on classic CAN 2.0A frames (11-bit "
+        f"identifiers, at most {CAN_MAX_DLC} data bytes); only the framing differs. CAN brings "
+        "its own CRC-15, acknowledgement and retransmission, so there is no CRC, COBS or "
+        "version byte: what a frame is comes from its identifier. `protocol/rover.dbc` "
+        f"describes every frame and signal for board node {node} (`python -m protocol.dbc "
+        "--node N` for another node), so any CAN tool decodes the traffic; `protocol.can` "
+        "implements it (`encode_can`, `CanDecoder`).",
+        "",
+        "### Nodes and identifiers",
+        "",
+        f"- The host is node 0; the rover's boards are one node, `board_node` = 1 … "
+        f"{MAX_BOARD_NODE} ({node} unless configured otherwise). A bus may carry several rovers "
+        "or test benches, each with its own node number.",
+        f"- Identifier = `function << {NODE_BITS} | board_node`, standard (11-bit) frames "
+        "only. The 7-bit function code names the message, its direction and its segment, e.g. "
+        f"{example.name} of node 3 is 0x{example.function:02X} << {NODE_BITS} | 3 = "
+        f"0x{example.can_id(3):03X}.",
+        "- CAN arbitration lets the lowest identifier through first, so function codes are in "
+        f"priority order: {priorities}.",
+        "- Host → board and board → host messages have their own function codes, so two nodes "
+        "never send one identifier (which arbitration cannot resolve).",
+        "",
+        "### Segments",
+        "",
+        f"A message whose fields do not fit in {CAN_MAX_DLC} bytes is sent as a fixed sequence "
+        "of frames (segments), in order, back to back, by one node. The first segment begins "
+        f"with the sender's u16 `{SEQ}` (as in the serial header, +1 per message); the others "
+        f"begin with `{SEQ_TAG}` = `{SEQ} & 0xFF`, so that a receiver can tell when segments of "
+        "two messages got mixed after a loss. Fields are little-endian at the byte offsets "
+        "below and never straddle two frames, so that the DBC file describes every signal. "
+        "Segment identifiers increase along a message, so a controller sending its pending "
+        "frames lowest identifier first keeps them in order; a sender therefore queues a "
+        "message's first segment only after the previous message of that type has gone out.",
+        "",
+        "A receiver (`CanDecoder`) checks each frame, counting in brackets:",
+        "",
+        "1. extended, remote or error frame, or an identifier that is not one of its frames "
+        "(another node, the other direction): ignored [`foreign_frames`]",
+        "2. DLC ≠ the frame's: dropped, with the message it belongs to [`length_errors`]",
+        "3. first segment: begins a message; one of the same type still incomplete is dropped "
+        "[`incomplete_messages`]",
+        "4. a later segment that is not the next one expected, whose `seq_tag` ≠ `seq & 0xFF`, "
+        "or with no message begun: dropped, with the message so far [`stray_segments`]",
+        "5. last segment: the message is assembled [`frames_ok`] and only then acted on",
+        "",
+        "Every partial message dropped counts in `incomplete_messages`, and its bytes add to "
+        "`bytes_discarded`. Nothing is answered (no NACK): the seq of a broken message cannot "
+        "be trusted. A receiver holds at most one incomplete message per type; whatever came "
+        "before, the next intact message decodes.",
+        "",
+        "### Watchdog and heartbeat",
+        "",
+        "- As on the serial link, only a complete SET_DUTY feeds the board's watchdog: a "
+        "segment alone does not, and a SET_DUTY with a lost segment is dropped whole, so the "
+        "duties applied never mix two control periods.",
+        "- HEARTBEAT is a request/response pair (HOST_HEARTBEAT, BOARD_HEARTBEAT) for link "
+        "liveness; it does not feed the watchdog. On a bus the CAN acknowledgement only says "
+        "that some node received a frame, not that the board did: HEARTBEAT and TELEMETRY "
+        "are the evidence that it is there.",
+        "- Lockstep works unchanged: each complete SET_DUTY is answered by one TELEMETRY.",
+        "",
+        f"### {CAN_FRAMES_TITLE}",
+        "",
+        f"Identifiers for board node {node}; for node N add N − {node}. Signals as `byte "
+        "offset` `name`; their types, scales and ranges are the message's fields above.",
+        "",
+    ]
+    rows = []
+    for segment in SEGMENTS:
+        signals = ", ".join(f"{offset} `{name}`" for offset, name in segment.offsets())
+        rows.append([f"0x{segment.can_id(node):03X}", segment.name, segment.message,
+                     segment.direction, f"{segment.index + 1}/{segment.count}",
+                     str(segment.dlc), signals])
+    header = ["id", "frame", "message", "direction", "segment", "DLC", "signals"]
+    lines += [*_table(header, rows), ""]
+    budget = can_budget()
+    lines += [
+        "### CAN budget",
+        "",
+        f"One SET_DUTY + TELEMETRY exchange is {budget.set_duty_frames} + "
+        f"{budget.telemetry_frames} frames. A frame of DLC n takes 47 + 8n bits with the "
+        "interframe space; bit stuffing adds up to ⌊(33 + 8n) / 4⌋ (worst case). The "
+        "exchange is alone on the bus here: other nodes' traffic and processing time are "
+        "not included, so the rates are upper bounds. Reproduce with "
+        "`protocol.can.can_budget(bitrate)`.",
+        "",
+    ]
+    rows = []
+    for bitrate in CAN_BITRATES:
+        b = can_budget(bitrate)
+        name = f"{bitrate // 10**6}M" if bitrate % 10**6 == 0 else f"{bitrate // 1000}k"
+        rows.append([name, str(b.set_duty_frames + b.telemetry_frames),
+                     str(b.exchange_bits), str(b.exchange_bits_worst),
+                     f"{b.exchange_time_s * 1e3:.3f}", f"{b.exchange_time_worst_s * 1e3:.3f}",
+                     f"{b.max_control_rate_hz:.1f}",
+                     f"{b.exchange_time_worst_s * CAN_LOAD_RATE_HZ:.0%}"])
+    header = ["bit/s", "frames", "bits", "bits, worst stuffing", "exchange ms",
+              "exchange ms, worst", "max lockstep rate Hz, worst",
+              f"bus load at {CAN_LOAD_RATE_HZ} Hz, worst"]
     return [*lines, *_table(header, rows), ""]
 
 
@@ -262,6 +420,7 @@ def render() -> str:
     for value_type in VALUE_TYPES:
         lines += _value_type_section(value_type)
     lines += _link_budget_section()
+    lines += _can_section()
     return "\n".join(lines).rstrip("\n") + "\n"
 
 

@@ -9,6 +9,12 @@ decoder returns them), the raw integers in payload order, the frame before stuff
 (``frame_hex``) and the wire bytes (``wire_hex``, delimiter included). Every ``invalid``
 entry is wire bytes a receiver must drop, with the `FrameDecoder` counter it bumps. The output
 is deterministic: no randomness, no timestamps.
+
+CAN (`protocol.can`): every ``valid`` entry also has ``can_frames``, the CAN 2.0A frames of
+the same message with the same seq for board node 1, keyed by the side that sends them:
+``{"host": [...]}`` or ``{"board": [...]}``, and both for the messages that both sides send
+(HEARTBEAT, ACK, NACK: the frames differ in their identifiers only). Each frame is
+``{"id": 11-bit identifier, "data": hex}``, in the order they go on the bus.
 """
 
 from __future__ import annotations
@@ -20,6 +26,7 @@ from typing import Any
 
 from cobs import cobs
 
+from .can import BOARD, DEFAULT_BOARD_NODE, HOST, encode_can
 from .codec import decode, encode, encode_payload
 from .framing import (
     DELIMITER,
@@ -32,9 +39,21 @@ from .framing import (
     frame_bytes,
 )
 from .generated import generated_file_main
-from .messages import MESSAGE_LIST, MESSAGES, WHEELS, DriverStatus, ErrorCode, Field
+from .messages import (
+    BOARD_TO_HOST,
+    BOTH_WAYS,
+    HOST_TO_BOARD,
+    MESSAGE_LIST,
+    MESSAGES,
+    WHEELS,
+    DriverStatus,
+    ErrorCode,
+    Field,
+)
 
 VECTORS_PATH = Path(__file__).with_name("vectors.json")
+CAN_BOARD_NODE = DEFAULT_BOARD_NODE
+SENDERS = {HOST_TO_BOARD: (HOST,), BOARD_TO_HOST: (BOARD,), BOTH_WAYS: (HOST, BOARD)}
 
 
 def _wheels(template: str, values: tuple[float | int, ...]) -> dict[str, float | int]:
@@ -120,6 +139,11 @@ def _valid_vector(case: str, name: str, fields: dict[str, float | int], seq: int
         "raw": dict(zip(message.field_names, encode_payload(name, fields), strict=True)),
         "frame_hex": cobs.decode(wire[:-1]).hex(),
         "wire_hex": wire.hex(),
+        "can_frames": {
+            sender: [{"id": can_id, "data": data.hex()}
+                     for can_id, data in encode_can(name, fields, seq, sender, CAN_BOARD_NODE)]
+            for sender in SENDERS[message.direction]
+        },
     }
 
 
@@ -185,6 +209,13 @@ def generate() -> dict[str, Any]:
         "crc": "CRC-16/CCITT-FALSE (poly 0x1021, init 0xFFFF), little-endian after payload",
         "max_frame_len": MAX_FRAME_LEN,
         "max_wire_len": MAX_WIRE_LEN,
+        "can": {
+            "board_node": CAN_BOARD_NODE,
+            "frames": "valid[].can_frames: the message as CAN 2.0A frames (11-bit id, data hex) "
+            "with the vector's seq for this board node, keyed by the sending side ('host', "
+            "'board'); messages that both sides send have both; see protocol/SPEC.md, "
+            "CAN variant, and protocol/rover.dbc",
+        },
         "valid": valid,
         "invalid": _invalid_vectors(),
     }

@@ -23,6 +23,7 @@ import click
 from firmware_sim.cli import emulate
 
 from ..station.cli import drive, run_station
+from .can_options import CanSettings
 
 # ---- demo ----------------------------------------------------------------------------------
 
@@ -40,13 +41,15 @@ def _process_gone(pid: int) -> bool:
 
 
 def start_emulator(out_dir: Path, *, terrain: str, seed: int, pace: bool, lockstep: bool = True,
-                   extra: tuple[str, ...] = (), timeout_s: float = 300.0):
-    """Start ``python -m firmware_sim`` (= ``rover-hil emulate``) on a pty; wait until ready."""
+                   extra: tuple[str, ...] = (), timeout_s: float = 300.0, link: str = "serial"):
+    """Start ``python -m firmware_sim`` (= ``rover-hil emulate``) on a pty (serial), or with
+    an emulated SLCAN adapter on a pty (CAN); wait until ready."""
     ready = out_dir / "emulator-ready.json"
     with contextlib.suppress(FileNotFoundError):
         ready.unlink()
-    command = [sys.executable, "-m", "firmware_sim", "--pty",
-               "--lockstep" if lockstep else "--realtime", "--pace" if pace else "--no-pace",
+    where = ["--pty", "--pace" if pace else "--no-pace"] if link == "serial" else ["--link", "can"]
+    command = [sys.executable, "-m", "firmware_sim", *where,
+               "--lockstep" if lockstep else "--realtime",
                "--terrain", terrain, "--seed", str(seed), "--truth-log", str(out_dir / "truth.csv"),
                "--ready-file", str(ready), "--stats-file", str(out_dir / "board-stats.json"), *extra]
     console = open(out_dir / "emulator.log", "w")  # noqa: SIM115 - handed to the child
@@ -84,21 +87,24 @@ def stop_emulator(process, info: dict | None, timeout_s: float = 15.0) -> list[i
 
 
 def run_one(out_dir: Path, scenario, controller_name: str, *, seed: int, pace: bool,
-            velocity_source: str, slip_target: float | None, label: str) -> dict:
+            velocity_source: str, slip_target: float | None, label: str,
+            link: str = "serial") -> dict:
     """One controller on one scenario, emulator and station in separate processes over a
     pty, in lockstep; returns the station's summary with the truth metrics under
     ``truth``."""
     from ..station import StationConfig
-    from ..station.cli import controller_from, show_progress
+    from ..station.cli import controller_from, link_from_ready, show_progress
     from ..traction_report import load_truth, run_metrics
 
     out_dir.mkdir(parents=True, exist_ok=True)
     controller = controller_from(controller_name, scenario, slip_target=slip_target,
                                  velocity_source=velocity_source)
-    process, info = start_emulator(out_dir, terrain=scenario.source_arg, seed=seed, pace=pace)
+    process, info = start_emulator(out_dir, terrain=scenario.source_arg, seed=seed, pace=pace,
+                                   link=link)
     try:
         # The watchdog is generous: the demo is about traction, not about a loaded machine.
-        summary = run_station(info["port"], baud=info["baud"], controller=controller,
+        can_log = CanSettings(log=str(out_dir / "can.log")) if link == "can" else None
+        summary = run_station(link_from_ready(info, can=can_log), controller=controller,
                               duration_s=scenario.duration_s, log_path=out_dir / "link.csv",
                               station_config=StationConfig(watchdog_timeout_s=2.0),
                               progress=lambda done, total: show_progress(done, total, label))
@@ -126,8 +132,11 @@ def run_one(out_dir: Path, scenario, controller_name: str, *, seed: int, pace: b
               help="Seed of the boards' sensor noise.")
 @click.option("--pace/--no-pace", default=False, show_default=True,
               help="Pace the link at 115200 baud (about 100 cycles/s) instead of running flat out.")
+@click.option("--link", type=click.Choice(("serial", "can")), default="serial", show_default=True,
+              help="The host link: RS-232C frames over a pty, or CAN frames through an emulated "
+                   "SLCAN USB-CAN adapter on a pty (python-can's slcan driver on the host).")
 @click.option("--json", "as_json", is_flag=True, help='Print {"speed": {...}, "slip": {...}} as JSON.')
-def demo(out_dir, scenario_name, velocity_source, slip_target, seed, pace, as_json):
+def demo(out_dir, scenario_name, velocity_source, slip_target, seed, pace, link, as_json):
     """The paper's Fig. 12 over the HIL loop: speed control, then slip-based control.
 
     Each run starts an emulated rover (boards + plant, `rover-hil emulate`) and the host
@@ -147,13 +156,15 @@ def demo(out_dir, scenario_name, velocity_source, slip_target, seed, pace, as_js
         out_dir.mkdir(parents=True, exist_ok=True)
     except OSError as exc:
         raise click.ClickException(f"cannot create output folder {out_dir}: {exc.strerror}") from None
+    if link == "can" and pace:
+        raise click.UsageError("--pace is for the serial link: the emulated CAN bus is not paced")
     started = time.monotonic()
     summaries = {}
     for name in ("speed", "slip"):
         click.echo(f"{scenario.name}: {name} control ...", err=True)
         summaries[name] = run_one(out_dir / name, scenario, name, seed=seed, pace=pace,
                                   velocity_source=velocity_source, slip_target=slip_target,
-                                  label=f"  {name:5s} ")
+                                  label=f"  {name:5s} ", link=link)
     truths = {name: load_truth(out_dir / name / "truth.csv") for name in summaries}
     start_x = scenario.terrain_spec.get("start_x_m")
     onset = slope_start_time_s(truths["speed"], start_x) if start_x is not None else None
@@ -162,11 +173,13 @@ def demo(out_dir, scenario_name, velocity_source, slip_target, seed, pace, as_js
     plot_panels(truths, out_dir / "panels.png", title)
     results = {}
     for name, summary in summaries.items():
-        link = {key: summary[key] for key in ("frames_rx", "frames_tx", "crc_errors", "seq_gaps",
-                                              "nacks", "control_cycles", "duration_s",
-                                              "wall_time_s")}
+        link_stats = {key: summary[key] for key in ("link", "frames_rx", "frames_tx", "crc_errors",
+                                                    "seq_gaps", "nacks", "control_cycles",
+                                                    "duration_s", "wall_time_s")}
+        if "bus" in summary:
+            link_stats["bus"] = summary["bus"]
         results[name] = {**summary["truth"], "scenario": scenario.name, "seed": seed,
-                         "link": link, "files": {"link": str(out_dir / name / "link.csv"),
+                         "link": link_stats, "files": {"link": str(out_dir / name / "link.csv"),
                                                  "truth": str(out_dir / name / "truth.csv")}}
     results["slip"]["velocity_source"] = velocity_source
     table = format_table({name: r for name, r in results.items()})
@@ -176,7 +189,8 @@ def demo(out_dir, scenario_name, velocity_source, slip_target, seed, pace, as_js
     if as_json:
         click.echo(json.dumps(results))
         return
-    click.echo(f"\n{title} — {wall:.1f} s wall for both runs over a pty\n")
+    over = "a pty" if link == "serial" else "CAN through an emulated SLCAN adapter on a pty"
+    click.echo(f"\n{title} — {wall:.1f} s wall for both runs over {over}\n")
     click.echo(table)
     click.echo(f"\nfig12.png, panels.png, summary.md, summary.json and the logs are in {out_dir}")
 

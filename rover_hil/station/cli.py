@@ -10,10 +10,12 @@ from __future__ import annotations
 import json
 import sys
 import time
+from dataclasses import dataclass, replace
 from pathlib import Path
 
 import click
 
+from ..cli.can_options import CanSettings, can_bus_options, can_settings_from
 from ..control import CONTROLLERS
 from .recorder import BASE_COLUMNS
 
@@ -106,40 +108,83 @@ def show_progress(done_s: float, total_s: float, label: str = "") -> None:
         click.echo(f"\r{label}t = {done_s:6.2f} / {total_s:g} s board time ", err=True, nl=False)
 
 
-def run_station(port: str, *, baud: int, controller, duration_s: float, log_path: Path | None,
+@dataclass(frozen=True)
+class LinkSpec:
+    """Where the boards are: a serial port at a baud rate, or a CAN bus."""
+
+    kind: str = "serial"  # or "can"
+    port: str | None = None
+    baud: int = 115_200
+    can: CanSettings = CanSettings()
+
+    def open(self):
+        """The host's transport; `TransportError` with one sentence if it cannot open."""
+        if self.kind == "can":
+            from ..transport.can_bus import CanTransport
+
+            return CanTransport.open(self.can.resolved(), board_node=self.can.node,
+                                     log_path=self.can.log)
+        from ..transport import SerialTransport
+
+        return SerialTransport(self.port, self.baud)
+
+
+def link_from_ready(info: dict, link: str | None = None, *, baud: int | None = None,
+                    can: CanSettings | None = None) -> LinkSpec:
+    """The link an emulator's ready file describes; explicit options win."""
+    kind = link or info.get("link", "serial")
+    if kind != info.get("link", "serial"):
+        raise click.UsageError(f"the emulator's ready file is for a {info.get('link', 'serial')} "
+                               f"link, not {kind}")
+    if kind == "serial":
+        return LinkSpec("serial", info["port"], baud or info.get("baud") or 115_200)
+    given = can or CanSettings()
+    options = {**info.get("can_options", {}), **given.options}
+    return LinkSpec("can", can=replace(
+        given, interface=given.interface or info["can_interface"],
+        channel=given.channel or info["can_channel"], bitrate=given.bitrate or info["can_bitrate"],
+        node=info.get("can_node", given.node), options=options))
+
+
+def run_station(link: LinkSpec, *, controller, duration_s: float, log_path: Path | None,
                 station_config, progress=None) -> dict:
-    """Open ``port``, run the station, return its summary; user errors as ClickException."""
-    from ..transport import SerialTransport, TransportError
+    """Open the link, run the station, return its summary; user errors as ClickException."""
+    from ..transport import TransportError
     from .recorder import Recorder
     from .station import Station, StationError
 
-    log = _open_log(log_path)
     try:
-        recorder = Recorder(log, diagnostic_names=_diagnostic_names(controller))
+        transport = link.open()
+    except TransportError as exc:
+        raise click.ClickException(str(exc)) from None
+    try:
+        log = _open_log(log_path)
         try:
-            transport = SerialTransport(port, baud)
-        except TransportError as exc:
-            raise click.ClickException(str(exc)) from None
-        station = Station(transport, controller, recorder, station_config, progress=progress)
-        try:
-            station.connect()
-            summary = station.run(duration_s)
-        except StationError as exc:
-            raise click.ClickException(str(exc)) from None
-        except KeyboardInterrupt:
-            station.abort()
-            summary = station.summary()
-            summary["stopped_by"] = "interrupted"
+            recorder = Recorder(log, diagnostic_names=_diagnostic_names(controller),
+                                wire_format=transport.wire_format)
+            station = Station(transport, controller, recorder, station_config, progress=progress)
+            try:
+                station.connect()
+                summary = station.run(duration_s)
+            except StationError as exc:
+                raise click.ClickException(str(exc)) from None
+            except KeyboardInterrupt:
+                station.abort()
+                summary = station.summary()
+                summary["stopped_by"] = "interrupted"
+            finally:
+                recorder.close()
         finally:
-            recorder.close()
-            transport.close()
+            if log is not None:
+                log.close()
     finally:
-        if log is not None:
-            log.close()
+        transport.close()
     if progress is not None and sys.stderr.isatty():
         click.echo("", err=True)  # end the progress line
     if log_path is not None:
         summary["log"] = str(log_path)
+    if link.kind == "can" and link.can.log:
+        summary["can_log"] = str(link.can.log)
     return summary
 
 
@@ -158,8 +203,18 @@ def print_summary(summary: dict) -> None:
         f"{summary['crc_errors']}, framing {summary['framing_errors']}, oversize "
         f"{summary['oversize_frames']}; seq gaps {summary['seq_gaps']}, nacks {summary['nacks']}, "
         f"faults {summary['faults']}, reply timeouts {summary['reply_timeouts']}")
+    bus = summary.get("bus")
+    if bus:
+        click.echo(
+            f"CAN bus at {bus['bitrate']} bit/s: {bus['can_frames']} frames, "
+            f"{bus['frames_per_s']:.0f} frames per board second = {bus['load_percent']:.1f} % load "
+            f"({bus['load_percent_worst_stuffing']:.1f} % with worst-case bit stuffing); "
+            f"incomplete messages {summary['incomplete_messages']}, stray segments "
+            f"{summary['stray_segments']}")
     if summary.get("log"):
         click.echo(f"log: {summary['log']}")
+    if summary.get("can_log"):
+        click.echo(f"CAN log: {summary['can_log']}")
 
 
 def _station_config(**kwargs):
@@ -172,6 +227,9 @@ def _station_config(**kwargs):
 
 
 @click.command(epilog=_LOG_HELP)
+@click.option("--link", type=click.Choice(("serial", "can")), default=None,
+              help="RS-232C frames on --port, or CAN frames on a python-can bus (--can-*).  "
+                   "[default: the ready file's, else serial]")
 @click.option("--port", default=None, help="Serial device or pyserial URL (socket://, rfc2217://, spy://).")
 @click.option("--ready-file", type=click.Path(dir_okay=False, path_type=Path), default=None,
               help="Instead of --port: the port (and baud) from an emulator's --ready-file, "
@@ -210,16 +268,23 @@ def _station_config(**kwargs):
               show_default=True, help="On a board FAULT: stop the run, or clear it and go on.")
 @click.option("--log", "log_path", type=click.Path(dir_okay=False, path_type=Path), default=None,
               help="CSV log of every frame (columns below).")
+@can_bus_options
 @click.option("--json", "as_json", is_flag=True, help="Print the summary as JSON.")
-def drive(port, ready_file, ready_timeout, baud, controller, controller_options, scenario_name,
+def drive(link, port, ready_file, ready_timeout, baud, controller, controller_options, scenario_name,
           slip_target, velocity_source, duration, telemetry_rate, watchdog, connect_timeout,
-          reply_timeout, on_fault, log_path, as_json):
-    """The host station against the boards on PORT, emulated or real.
+          reply_timeout, on_fault, log_path, as_json, **can_kwargs):
+    """The host station against the boards on PORT or a CAN bus, emulated or real.
 
     Handshake (IDENTIFY, CONFIGURE), then one SET_DUTY per TELEMETRY from the chosen
-    controller, for DURATION seconds of board time, ending with zero duties."""
-    if (port is None) == (ready_file is None):
-        raise click.UsageError("give either --port or --ready-file")
+    controller, for DURATION seconds of board time, ending with zero duties. The same
+    station runs over both links; only the frames on the wire differ."""
+    can_settings = can_settings_from(can_kwargs)
+    if port is not None and ready_file is not None:
+        raise click.UsageError("give either --port or --ready-file, not both")
+    if link == "can" and port is not None:
+        raise click.UsageError("--port is a serial port; on CAN use --can-interface/--can-channel")
+    if ready_file is None and link != "can" and port is None:
+        raise click.UsageError("give --port (or --ready-file, or --link can)")
     scenario = None
     if scenario_name is not None:
         from ..scenarios import ScenarioError, load_scenario
@@ -234,14 +299,18 @@ def drive(port, ready_file, ready_timeout, baud, controller, controller_options,
                              velocity_source=velocity_source, options=controller_options)
     if ready_file is not None:
         info = wait_for_ready_file(ready_file, ready_timeout)
-        port = info["port"]
-        baud = baud or info.get("baud")
-    baud = baud or 115_200
+        spec = link_from_ready(info, link, baud=baud, can=can_settings)
+    elif link == "can":
+        spec = LinkSpec("can", can=can_settings)
+    else:
+        if can_settings != CanSettings(options={}):
+            raise click.UsageError("the --can-* options need --link can")
+        spec = LinkSpec("serial", port, baud or 115_200)
     config = _station_config(telemetry_rate_hz=telemetry_rate, watchdog_timeout_s=watchdog,
                              connect_timeout_s=connect_timeout, reply_timeout_s=reply_timeout,
                              give_up_s=max(5.0, 4 * reply_timeout),
                              on_fault=on_fault)
-    summary = run_station(port, baud=baud, controller=chosen, duration_s=duration, log_path=log_path,
+    summary = run_station(spec, controller=chosen, duration_s=duration, log_path=log_path,
                           station_config=config, progress=show_progress)
     if as_json:
         click.echo(json.dumps(summary))

@@ -279,5 +279,6 @@ class Recorder:
         }
         if self.wire_format.name == "can":  # bytes_idle: frames for other nodes
             summary.update(can_frames_rx=d.can_frames, can_frames_tx=self.frames_tx_wire,
-                           foreign_frames=d.foreign_frames)
+                           foreign_frames=d.foreign_frames,
+                           duplicate_segments=d.duplicate_segments)
         return summary

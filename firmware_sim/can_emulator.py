@@ -1,0 +1,109 @@
+"""The boards on a CAN bus: the same `Board`, its messages as CAN frames (`protocol.can`).
+
+The bus is any python-can bus (``socketcan`` on ``vcan0`` or ``can0``, ...) or, where the
+kernel has no CAN, an emulated USB–CAN adapter speaking SLCAN on a pty
+(`firmware_sim.slcan`), which a host opens with python-can's stock ``slcan`` driver.
+
+A real adapter set to another bitrate than the bus's sees only error frames; the emulated
+adapter does the same: while the host's ``S`` command asked for another bitrate than the
+emulated bus runs at, no frame passes either way (``bitrate_mismatch_frames``).
+A virtual bus carries frames as fast as the processes run: there is no bit-time pacing.
+"""
+
+from __future__ import annotations
+
+import time
+
+from protocol.can import BOARD, can_budget
+from rover_hil.transport import TransportError, TransportTimeout
+from rover_hil.transport.can_bus import CanTransport
+
+from .board import Board
+from .slcan import SlcanAdapterBus
+
+READ_FRAMES = 256
+IDLE_WAKEUP_S = 0.05  # longest the loop sleeps: how soon it notices a stop request
+
+
+class CanEmulator:
+    def __init__(self, transport: CanTransport, config, plant, *, bitrate: int):
+        self.transport = transport
+        self.bitrate = bitrate
+        self.stop_requested = False
+        self.write_drops = 0
+        self.bitrate_mismatch_frames = 0
+        bus = transport.bus
+        self._adapter = bus if isinstance(bus, SlcanAdapterBus) else None
+        wire_format = transport.wire_format
+        self.decoder = wire_format.decoder()
+        # Streaming telemetry beyond what the bus carries would only queue up.
+        self.board = Board(config, plant, self._send, time.monotonic(),
+                           max_telemetry_rate_hz=can_budget(bitrate).max_control_rate_hz,
+                           wire_format=wire_format)
+
+    def _mismatched(self) -> bool:
+        adapter = self._adapter
+        return adapter is not None and adapter.bitrate is not None and adapter.bitrate != self.bitrate
+
+    def _send(self, frames) -> None:
+        if self._mismatched():
+            self.bitrate_mismatch_frames += len(frames)
+            return
+        try:
+            self.transport.write(frames)
+        except TransportTimeout:
+            self.write_drops += 1  # nobody acknowledges on the bus: the frames are gone
+
+    def run(self) -> None:
+        board, transport, decoder = self.board, self.transport, self.decoder
+        monotonic = time.monotonic
+        while not self.stop_requested:
+            now = monotonic()
+            board.poll(now)
+            timeout = max(0.0, min(board.next_deadline(), now + IDLE_WAKEUP_S) - monotonic())
+            frames = transport.read(READ_FRAMES, timeout)
+            if not frames:
+                continue
+            if self._mismatched():
+                self.bitrate_mismatch_frames += len(frames)
+                continue
+            board.receive_can(decoder, frames, monotonic())
+
+    def stats(self) -> dict:
+        board = self.board
+        stats = {"board": board.counters.as_dict(), "link": "can", "bitrate": self.bitrate,
+                 "can": self.decoder.counters, "can_frames_tx": self.transport.frames_tx,
+                 "can_frames_rx": self.transport.frames_rx, "write_drops": self.write_drops,
+                 "bitrate_mismatch_frames": self.bitrate_mismatch_frames,
+                 "plant_requests": board.plant.requests, "plant_steps": board.plant.steps,
+                 "board_time_s": board.time_s}
+        if self._adapter is not None:
+            stats["slcan"] = vars(self._adapter.counters).copy()
+            stats["host_bitrate"] = self._adapter.bitrate
+        return stats
+
+
+def open_board_bus(settings, log_path=None) -> tuple[CanTransport, dict]:
+    """The boards' side of the bus, and what a host needs to reach it (for the ready file).
+
+    Without an interface or channel: an emulated SLCAN adapter on a new pty."""
+    node = settings.node
+    if not settings.given:
+        adapter = SlcanAdapterBus()
+        bitrate = settings.bitrate or 500_000
+        transport = CanTransport(adapter, side=BOARD, board_node=node, bitrate=bitrate,
+                                 name=adapter.channel_info, channel="can0", log_path=log_path)
+        reach = {"can_interface": "slcan", "can_channel": adapter.port, "can_bitrate": bitrate,
+                 "can_options": {"sleep_after_open": 0}, "port": adapter.port}
+    else:
+        config = settings.resolved()
+        transport = CanTransport.open(config, side=BOARD, board_node=node, log_path=log_path)
+        extra = {k: v for k, v in config.items() if k not in ("interface", "channel", "bitrate")}
+        reach = {"can_interface": config["interface"], "can_channel": str(config["channel"]),
+                 "can_bitrate": config["bitrate"], "can_options": extra,
+                 "port": str(config["channel"])}
+    reach.update(link="can", can_node=node)
+    return transport, reach
+
+
+__all__ = ["CanEmulator", "TransportError", "open_board_bus"]

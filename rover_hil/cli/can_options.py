@@ -1,0 +1,95 @@
+"""The CAN options that ``emulate`` and ``drive`` share, and what they resolve to.
+
+Light on purpose (click only, python-can on demand): ``python -m firmware_sim`` and
+``python -m rover_hil.station`` import it without the rest of the command line.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import click
+
+DEFAULT_BITRATE = 500_000  # protocol.can.DEFAULT_BITRATE, without importing the protocol here
+
+
+@dataclass(frozen=True)
+class CanSettings:
+    """What the command line said about the CAN bus; None: python-can's configuration."""
+
+    interface: str | None = None
+    channel: str | None = None
+    bitrate: int | None = None
+    node: int = 1
+    options: dict = field(default_factory=dict)
+    config_file: str | None = None
+    log: str | None = None
+
+    @property
+    def given(self) -> bool:
+        return (self.interface is not None or self.channel is not None
+                or self.config_file is not None)
+
+    def resolved(self) -> dict:
+        """The python-can bus configuration (`rover_hil.transport.can_bus.resolve_can_config`)."""
+        from ..transport.can_bus import resolve_can_config
+
+        return resolve_can_config(self.interface, self.channel, self.bitrate, self.config_file,
+                                  self.options)
+
+
+def parse_bus_options(pairs: tuple[str, ...]) -> dict:
+    """``KEY=VALUE`` pairs for the python-can interface; values as python-can's own config
+    reads them (numbers, booleans, else text)."""
+    import can
+
+    options = {}
+    for pair in pairs:
+        key, sep, value = pair.partition("=")
+        if not sep or not key.strip():
+            raise click.BadParameter(f"{pair!r}: use KEY=VALUE, e.g. sleep_after_open=0",
+                                     param_hint="--can-option")
+        options[key.strip()] = can.util.cast_from_string(value.strip())
+    return options
+
+
+def can_bus_options(function):
+    """--can-interface, --can-channel, --can-bitrate, --can-node, --can-option, --can-config,
+    --can-log."""
+    decorators = [
+        click.option("--can-interface", default=None, metavar="NAME",
+                     help="python-can interface: socketcan, slcan, socketcand, pcan, kvaser, ... "
+                          "[default: drive: CAN_INTERFACE or python-can's config file; "
+                          "emulate: an emulated SLCAN adapter on a new pty]"),
+        click.option("--can-channel", default=None, metavar="CHANNEL",
+                     help="Its channel: vcan0, can0, an adapter's /dev/ttyACM0, ... "
+                          "[default: drive: CAN_CHANNEL or python-can's config file]"),
+        click.option("--can-bitrate", type=click.IntRange(min=10_000, max=1_000_000), default=None,
+                     help=f"Bus bitrate, bit/s.  [default: CAN_BITRATE, else {DEFAULT_BITRATE}]"),
+        click.option("--can-node", type=click.IntRange(1, 15), default=1, show_default=True,
+                     help="The boards' node number (in every identifier, protocol/SPEC.md)."),
+        click.option("--can-option", "can_option_pairs", multiple=True, metavar="KEY=VALUE",
+                     help="A further python-can interface argument (repeatable), e.g. "
+                          "sleep_after_open=0 for slcan, host=... for socketcand."),
+        click.option("--can-config", type=click.Path(dir_okay=False, exists=True), default=None,
+                     help="A python-can configuration file (INI, [default] section)."),
+        click.option("--can-log", type=click.Path(dir_okay=False), default=None,
+                     help="Log every CAN frame with python-can's writer for the suffix: .log "
+                          "(candump), .asc, .blf, .csv, .trc."),
+    ]
+    for decorator in reversed(decorators):
+        function = decorator(function)
+    return function
+
+
+def can_settings_from(kwargs: dict) -> CanSettings:
+    """Pops the options `can_bus_options` added."""
+    return CanSettings(
+        interface=kwargs.pop("can_interface"),
+        channel=kwargs.pop("can_channel"),
+        bitrate=kwargs.pop("can_bitrate"),
+        node=kwargs.pop("can_node"),
+        options=parse_bus_options(kwargs.pop("can_option_pairs")),
+        config_file=kwargs.pop("can_config"),
+        log=kwargs.pop("can_log"),
+    )
