@@ -40,13 +40,20 @@ def resolve_can_config(interface: str | None = None, channel: str | None = None,
     for key, value in (("interface", interface), ("channel", channel), ("bitrate", bitrate)):
         if value is not None:
             given[key] = value
+    missing = TransportError("no CAN interface given: use --can-interface (socketcan, slcan, "
+                             "socketcand, pcan, kvaser, ...) or set CAN_INTERFACE")
     try:
         config = dict(can.util.load_config(path=config_file, config=given))
-    except (can.CanInterfaceNotImplementedError, ValueError) as exc:
+    except can.CanInterfaceNotImplementedError as exc:
+        if '"None"' in str(exc):  # nothing named it: not the command line, nor python-can's config
+            raise missing from None
+        known = ", ".join(sorted(can.VALID_INTERFACES))
+        raise TransportError(f"unknown CAN interface {given.get('interface')!r} (python-can knows "
+                             f"{known})") from None
+    except ValueError as exc:
         raise TransportError(f"CAN configuration: {exc}") from None
     if not config.get("interface"):
-        raise TransportError("no CAN interface given: use --can-interface (socketcan, slcan, "
-                             "socketcand, pcan, kvaser, ...) or set CAN_INTERFACE")
+        raise missing
     if config.get("channel") in (None, ""):
         raise TransportError(f"no CAN channel given for interface {config['interface']!r}: "
                              "use --can-channel (vcan0, can0, /dev/ttyACM0, ...) or set CAN_CHANNEL")

@@ -139,9 +139,9 @@ def run_cli(*args: str, timeout_s: float = 120.0) -> subprocess.CompletedProcess
                           stdin=subprocess.DEVNULL)
 
 
-def run_drive(*args: str, timeout_s: float = 120.0) -> subprocess.CompletedProcess:
+def run_drive(*args: str, timeout_s: float = 120.0, env=None) -> subprocess.CompletedProcess:
     return subprocess.run([*DRIVE, *args], capture_output=True, text=True, timeout=timeout_s,
-                          stdin=subprocess.DEVNULL)
+                          stdin=subprocess.DEVNULL, env=env)
 
 
 def read_log(path: Path) -> list[dict[str, str]]:
