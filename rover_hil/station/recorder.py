@@ -119,7 +119,6 @@ class Recorder:
         self.bytes_rx += len(data)
         decoder = self.decoder
         frames = []
-        pending = self._pending
         start = 0
         length = len(data)
         # One delimited piece at a time, so that every decoder error is its own row.
@@ -139,12 +138,15 @@ class Recorder:
                     if data[end - 1] == 0:
                         self._error_row(wall_time_s, "discarded", 0)
             for frame in got:
-                gap = self.sequence.update(frame.seq)
-                self.rx_by_type[frame.msg_type] += 1
-                self.good_frame_bytes_rx += len(frame.raw)
-                pending.append((wall_time_s, "rx", frame, gap))
+                self._received(frame, wall_time_s)
                 frames.append(frame)
         return frames
+
+    def _received(self, frame, wall_time_s: float) -> None:
+        gap = self.sequence.update(frame.seq)
+        self.rx_by_type[frame.msg_type] += 1
+        self.good_frame_bytes_rx += len(frame.raw)
+        self._pending.append((wall_time_s, "rx", frame, gap))
 
     def _changed_error_counters(self) -> list[str]:
         counts = [getattr(self.decoder, c) for c in self._error_names]
@@ -159,7 +161,7 @@ class Recorder:
             return []
         if wall_time_s is None:
             wall_time_s = self.now()
-        decoder, pending, frames = self.decoder, self._pending, []
+        decoder, frames = self.decoder, []
         for message in messages:
             self.bytes_rx += len(message.data)
             before = decoder.bytes_discarded
@@ -168,10 +170,7 @@ class Recorder:
             if discarded:
                 self._error_row(wall_time_s, "+".join(self._changed_error_counters()), discarded)
             if frame is not None:
-                gap = self.sequence.update(frame.seq)
-                self.rx_by_type[frame.msg_type] += 1
-                self.good_frame_bytes_rx += len(frame.raw)
-                pending.append((wall_time_s, "rx", frame, gap))
+                self._received(frame, wall_time_s)
                 frames.append(frame)
         return frames
 
