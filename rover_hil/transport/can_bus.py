@@ -70,7 +70,10 @@ def open_can_bus(config: dict) -> can.BusABC:
         raise TransportError(f"CAN interface {config['interface']!r} is not available here: {exc}") from None
     except (can.CanError, OSError, ValueError, TypeError) as exc:
         text = str(exc).strip() or type(exc).__name__
-        if "No such device" in text or "ENODEV" in text:
+        if "Address family not supported" in text:
+            text = ("this kernel has no CAN support (SocketCAN): use a USB-CAN adapter through "
+                    "--can-interface slcan, or a machine with the can and vcan modules")
+        elif "No such device" in text or "ENODEV" in text:
             text = f"no CAN device {config['channel']!r} (for a virtual bus: sudo ip link add " \
                    f"dev {config['channel']} type vcan && sudo ip link set up {config['channel']})"
         raise TransportError(f"cannot open CAN {name}: {text}") from None

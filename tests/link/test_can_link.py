@@ -147,6 +147,9 @@ def test_a_host_at_another_bitrate_hears_nothing_and_says_so(emulator):
     (("--link", "can", "--can-interface", "slcan", "--can-channel", "/dev/nonexistent-adapter",
       "--can-option", "sleep_after_open=0"), "cannot open CAN slcan channel /dev/nonexistent-adapter"),
     (("--link", "can", "--can-interface", "no-such-interface", "--can-channel", "x"), "no-such-interface"),
+    # Either no SocketCAN in this kernel, or no such interface: one sentence both ways.
+    (("--link", "can", "--can-interface", "socketcan", "--can-channel", "nosuchcan0"),
+     "cannot open CAN socketcan channel nosuchcan0"),
     (("--link", "can", "--port", "/dev/ttyUSB0"), "--port is a serial port"),
     (("--port", "/dev/ttyUSB0", "--can-channel", "vcan0"), "need --link can"),
 ])
