@@ -34,11 +34,15 @@ class PlantError(RuntimeError):
 
 class PlantLink:
     def __init__(self, *, terrain: str = "flat", suspension: str = "bogie", dt_s: float = 1e-3,
-                 truth_log: str | None = None, python: str = sys.executable):
+                 truth_log: str | None = None, model: str | None = None,
+                 python: str = sys.executable):
         command = [python, "-m", "rover_hil.plant.process", "--terrain", terrain,
                    "--suspension", suspension, "--dt", repr(dt_s)]
         if truth_log:
             command += ["--truth-log", str(truth_log)]
+        if model:
+            # The child loads the file itself (rover_hil.discrepancy.model.load_model).
+            command += ["--model", os.fspath(model)]
         self._stderr = tempfile.TemporaryFile()  # noqa: SIM115 - lives as long as the plant
         self.process = subprocess.Popen(command, stdin=subprocess.PIPE, stdout=subprocess.PIPE,
                                         stderr=self._stderr, bufsize=0, close_fds=True)
@@ -135,10 +139,13 @@ class InProcessPlant:
     and the same response bytes, without the pipes (tests, notebooks)."""
 
     def __init__(self, *, terrain: str = "flat", suspension: str = "bogie", dt_s: float = 1e-3,
-                 truth_file=None):
-        from rover_hil.plant.process import PlantServer, build_rover
+                 truth_file=None, model=None):
+        """``model``: a ``model.json`` path or a ``WheelModel``, as ``PlantLink``'s."""
+        from rover_hil.plant.process import PlantServer, build_rover, load_plant_model
 
-        self.server = PlantServer(build_rover(terrain, suspension, dt_s), truth_file)
+        if model is not None and isinstance(model, (str, os.PathLike)):
+            model = load_plant_model(model)
+        self.server = PlantServer(build_rover(terrain, suspension, dt_s, model), truth_file)
         self.dt_s = dt_s
         self.current_limit_A = self.server.current_limit_A
         self.requests = 0

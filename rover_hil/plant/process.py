@@ -1,7 +1,7 @@
 """The plant as its own OS process: the physics behind the emulated boards.
 
     python -m rover_hil.plant.process [--terrain NAME] [--suspension bogie|rigid]
-        [--dt S] [--truth-log PATH]
+        [--dt S] [--truth-log PATH] [--model MODEL.json]
 
 The boards (``firmware_sim``) start this process and talk to it over its stdin and stdout
 the way real boards talk to their motor drivers and sensors: they set PWM duties and
@@ -33,6 +33,11 @@ rates come from the change of pitch and roll over each request's steps.
 Truth log (``--truth-log``): CSV, one row per request that advanced the plant (and one at
 t = 0), written after the response so that it costs the control loop nothing. Columns:
 ``TRUTH_COLUMNS``; wheel columns end in the wheel (fl, fr, rl, rr).
+
+Wheel model (``--model``): a ``model.json`` written by ``rover-hil discrepancy --out``
+(`rover_hil.discrepancy.model.load_model`). The plant then runs that model's parameter
+set, model options and physical effects (its sensor offsets are the instrument's, not the
+soil's, and are left out: ``WheelModel.physical()``); without it, the paper's dry sand.
 """
 
 from __future__ import annotations
@@ -215,12 +220,46 @@ def serve(server: PlantServer, in_fd: int, out_fd: int) -> None:
         server.log_last_step()
 
 
-def build_rover(terrain_name: str, suspension: str, dt_s: float):
+def load_plant_model(path):
+    """The physical part of the wheel model in ``path``, checked for the plant; raises
+    ``ModelFileError`` (one sentence) for a file the plant cannot run."""
+    from ..discrepancy.errors import ModelFileError
+    from ..discrepancy.model import load_model
+    from .wheel_soil import effect_terms
+
+    model = load_model(path).physical()
+    if model.options.vertical_balance:
+        raise ModelFileError(f"{path}: the model solves the vertical balance "
+                             f"(vertical_balance), which the rover plant cannot run: it "
+                             f"integrates the kinetic sinkage as a lag (Fig. 5)")
+    try:
+        effect_terms(model.parameters, model.options, model.effects)
+    except ValueError as exc:
+        raise ModelFileError(f"{path}: {exc}") from None
+    return model
+
+
+def describe_model(model, path=None) -> str:
+    """One line naming a plant's wheel model: file, parameter set, effects."""
+    if model is None:
+        return "built-in wheel model (paper dry sand, no effects)"
+    effects = ", ".join(f"{name}={value:.6g}" for name, value in model.effects) or "no effects"
+    where = f"{path}: " if path is not None else ""
+    return f"wheel model {where}{model.parameters.name}, {effects}"
+
+
+def build_rover(terrain_name: str, suspension: str, dt_s: float, model=None):
+    """The plant's rover; ``model`` is a ``WheelModel`` (its physical part runs) or None."""
     from ..scenarios import resolve_terrain
     from .rover import Rover, RoverGeometry
 
+    extra = {}
+    if model is not None:
+        physical = model.physical()
+        extra = {"parameters": physical.parameters, "options": physical.options,
+                 "effects": physical.effects}
     return Rover(geometry=RoverGeometry(suspension=suspension), terrain=resolve_terrain(terrain_name),
-                 dt_s=dt_s)
+                 dt_s=dt_s, **extra)
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -230,6 +269,8 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--suspension", default="bogie", choices=("bogie", "rigid"))
     parser.add_argument("--dt", type=float, default=1e-3, help="plant step, s")
     parser.add_argument("--truth-log", default=None, help="ground-truth CSV file")
+    parser.add_argument("--model", default=None,
+                        help="wheel model (model.json from rover-hil discrepancy --out)")
     args = parser.parse_args(argv)
     # Ctrl-C in a terminal reaches the whole process group: the boards stop the plant
     # themselves (end of file on stdin), so the plant must outlive the signal to flush.
@@ -247,8 +288,17 @@ def main(argv: list[str] | None = None) -> int:
     if not 1e-5 <= args.dt <= 0.1:
         print(f"plant: --dt {args.dt} s is outside [1e-5, 0.1]", file=sys.stderr)
         return 2
+    model = None
+    if args.model is not None:
+        from ..discrepancy.errors import ModelFileError
+
+        try:
+            model = load_plant_model(args.model)
+        except ModelFileError as exc:
+            print(f"plant: {exc}", file=sys.stderr)
+            return 2
     try:
-        rover = build_rover(args.terrain, args.suspension, args.dt)
+        rover = build_rover(args.terrain, args.suspension, args.dt, model)
     except (TerrainError, ValueError) as exc:
         print(f"plant: {exc}", file=sys.stderr)
         return 2

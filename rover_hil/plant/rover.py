@@ -50,6 +50,7 @@ from .wheel_soil import (
     DEFAULT,
     STANDSTILL_SPEED_M_S,
     ModelOptions,
+    effect_terms,
     static_table,
     table_contact_angle,
     wheel_point,
@@ -109,6 +110,9 @@ _P_NAMES = (
     "r", "b", "r_shear", "cohesion", "phi", "k", "kc", "kphi", "n", "c1", "c2", "c3",
     "sink_tau", "volts", "res", "kt", "ke", "gear", "eta", "i_max", "t_coulomb",
     "w_coulomb", "visc", "inertia",
+    # Model effects (``effect_terms``), neutral by default: shear gain, bulldozing
+    # modulus K_b, slip-sinkage gain n1.
+    "shear_gain", "bulldozing", "n1",
 )
 _P = {name: i for i, name in enumerate(_P_NAMES)}
 
@@ -129,10 +133,10 @@ def _rover_step(state, duty, steer_cmd, dt, p, tx, tzl, tzr, codes, nodes, weigh
                 snodes, sweights, table, out):
     (mass, wheelbase, track, cg_height, rigid, steer_tau, r, b, r_shear, cohesion, phi, k,
      kc, kphi, n, c1, c2, c3, sink_tau, volts_supply, resistance, kt, ke, gear, eta, i_max,
-     t_coulomb, w_coulomb, visc, inertia) = (
+     t_coulomb, w_coulomb, visc, inertia, shear_gain, bulldozing, n1) = (
         p[0], p[1], p[2], p[3], p[4], p[5], p[6], p[7], p[8], p[9], p[10], p[11], p[12],
         p[13], p[14], p[15], p[16], p[17], p[18], p[19], p[20], p[21], p[22], p[23], p[24],
-        p[25], p[26], p[27], p[28], p[29])
+        p[25], p[26], p[27], p[28], p[29], p[30], p[31], p[32])
     x = state[_S_X]
     v = state[_S_V]
     half_base = 0.5 * wheelbase
@@ -175,7 +179,9 @@ def _rover_step(state, duty, steer_cmd, dt, p, tx, tzl, tzr, codes, nodes, weigh
         branch_dp = np.zeros(2)
         hs = 0.0
         sinkage_slip = 0.0
-        theta_s = table_contact_angle(loads[i], table[0], table[1])
+        # The static-sinkage table is built for one n; with slip sinkage n depends on s
+        # and wheel_point solves eq. (10) per branch instead (θs < 0: not known).
+        theta_s = table_contact_angle(loads[i], table[0], table[1]) if n1 == 0.0 else -1.0
         for direction in range(2):
             sign = 1.0 if direction == 0 else -1.0
             weight = forward_weight if direction == 0 else 1.0 - forward_weight
@@ -197,11 +203,14 @@ def _rover_step(state, duty, steer_cmd, dt, p, tx, tzl, tzr, codes, nodes, weigh
                 s = min(1.0, max(-1.0, s))
             res = wheel_point(s, loads[i], state[_S_HK + i], r, b, r_shear, cohesion, phi,
                               k, kc, kphi, n, c1, c2, c3, codes[0], codes[1], codes[2],
-                              codes[3], nodes, weights, snodes, sweights, theta_s)
+                              codes[3], nodes, weights, snodes, sweights, theta_s,
+                              shear_gain, bulldozing, n1)
             branch_dp[direction] = sign * res[0]
             dp += weight * sign * res[0]
             soil_torque += weight * sign * res[1]
             # World forces are sign·f(s(sign·rω, sign·v)): the signs cancel in the slopes.
+            # res[9], res[10] are through the shear displacement (times the shear gain);
+            # bulldozing has none at fixed hk, the part through n1·|s| is left out.
             dp_w += weight * res[9] * s_u * r
             dp_v += weight * res[9] * s_w
             tq_w += weight * res[10] * s_u * r
@@ -273,7 +282,13 @@ def _rover_run(n_steps, state, duty, steer_cmd, dt, p, tx, tzl, tzr, codes, node
 
 @dataclass
 class Rover:
-    """The plant: a rover on a terrain, stepped at a fixed rate."""
+    """The plant: a rover on a terrain, stepped at a fixed rate.
+
+    ``effects`` are the physical effects of a fitted wheel model, ``(name, value)`` as in
+    ``WheelModel.physical().effects`` (grouser, slip_sinkage, bulldozing, exit_angle);
+    the wheel forces are then those of ``WheelModel.evaluate``. The rigid chassis's
+    load–sinkage law (``suspension.rigid_loads``) stays the static one of eq. (10) at the
+    parameter set's n, also with slip sinkage."""
 
     parameters: ParameterSet = PAPER_DRY_SAND
     options: ModelOptions = DEFAULT
@@ -283,6 +298,7 @@ class Rover:
     sinkage_time_constant_s: float = DEFAULT_TIME_CONSTANT_S
     dt_s: float = 1e-3
     initial_x_m: float = 0.0
+    effects: tuple[tuple[str, float], ...] = ()
 
     def __post_init__(self):
         if self.options.vertical_balance:
@@ -291,20 +307,23 @@ class Rover:
             raise ValueError("the rover integrates the Fig. 5 sinkage lag; use "
                              "vertical_balance=False for the plant")
         soil, wheel, g, m = self.parameters.soil, self.parameters.wheel, self.geometry, self.motor
+        self.effects = tuple((str(name), float(value)) for name, value in self.effects)
+        terms = effect_terms(self.parameters, self.options, self.effects)
         values = {
             "mass": g.mass_kg, "wheelbase": g.wheelbase_m, "track": g.track_m,
             "cg_height": g.cg_height_m, "rigid": float(g.suspension == "rigid"),
             "steer_tau": g.steering_time_constant_s,
-            "r": wheel.radius_m, "b": wheel.width_m, "r_shear": wheel.effective_shear_radius_m,
+            "r": wheel.radius_m, "b": wheel.width_m, "r_shear": terms.shear_radius_m,
             "cohesion": soil.cohesion * COHESION_UNITS[self.options.cohesion_unit],
             "phi": soil.friction_angle_rad, "k": soil.shear_deformation_m,
             "kc": soil.kc_N_m_n1, "kphi": soil.kphi_N_m_n2, "n": soil.n, "c1": soil.c1,
-            "c2": soil.c2_m, "c3": soil.c3, "sink_tau": self.sinkage_time_constant_s,
+            "c2": soil.c2_m, "c3": terms.c3, "sink_tau": self.sinkage_time_constant_s,
             "volts": m.supply_voltage_V, "res": m.resistance_ohm,
             "kt": m.torque_constant_Nm_A, "ke": m.back_emf_V_s_rad, "gear": m.gear_ratio,
             "eta": m.gear_efficiency, "i_max": m.current_limit_A,
             "t_coulomb": m.coulomb_friction_Nm, "w_coulomb": m.coulomb_smoothing_rad_s,
             "visc": m.viscous_friction_Nm_s_rad, "inertia": m.inertia_at_wheel_kg_m2,
+            "shear_gain": terms.shear_gain, "bulldozing": terms.bulldozing_N_m3, "n1": terms.n1,
         }
         self._p = np.array([values[name] for name in _P_NAMES], dtype=float)
         self._codes = np.array(self.options.codes(), dtype=np.int64)
@@ -315,6 +334,10 @@ class Rover:
         self._duty = np.zeros(4)
         self._steer = np.zeros(4)
         self.reset()
+        # Compile the stepping loop now (0 steps: no state changes), not on the first
+        # advance: the plant process says it is ready once its physics is compiled, and a
+        # first request that compiles would reach the boards far too late.
+        self.advance(0, self._duty)
 
     def reset(self, x_m: float | None = None) -> None:
         self.state = np.zeros(_S_SIZE)

@@ -223,11 +223,16 @@ def _angles(theta_f, s, c1, c3, exit_mode):
 @njit(cache=True)
 def contact_forces(
     s, theta_f, theta_r, theta_m, r, b, r_shear, cohesion_Pa, tan_phi, k, bekker, n,
-    rear_mode, nodes, weights,
+    rear_mode, nodes, weights, shear_gain=1.0,
 ):
     """Eqs. (2)–(6): vertical force, drawbar pull and torque for given contact angles,
     and the slip derivatives of drawbar pull and torque through the shear displacement
-    (the rover's implicit step needs them; the smaller term through θm is left out)."""
+    (the rover's implicit step needs them; the smaller term through θm is left out).
+
+    ``shear_gain`` g = r_s/r scales the shear integrals as the ``grouser`` effect does
+    (Ding et al. 2011): τ·g in eqs. (3) and (4), g² on the torque (5) and likewise on the
+    slip derivatives. At g = 1 every product is exact, so the result is bit for bit the
+    smooth-wheel one."""
     if s >= 0.0:
         velocity_ratio = 1.0 - s
         ratio_slope = -1.0
@@ -272,26 +277,43 @@ def contact_forces(
             if j < 0.0:
                 tau = -tau
             tau_slope = strength * decay / k * (-r_shear * ratio_slope * (sin_f - sin_th))
-            normal_z += w * (sigma * cos_th + tau * sin_th)
-            drawbar += w * (tau * cos_th - sigma * sin_th)
+            tau_g = tau * shear_gain
+            normal_z += w * (sigma * cos_th + tau_g * sin_th)
+            drawbar += w * (tau_g * cos_th - sigma * sin_th)
             shear += w * tau
             drawbar_slope += w * tau_slope * cos_th
             shear_slope += w * tau_slope
-    return (r * b * normal_z, r * b * drawbar, r * r * b * shear, r * b * drawbar_slope,
-            r * r * b * shear_slope)
+    gain2 = shear_gain * shear_gain
+    return (r * b * normal_z, r * b * drawbar, r * r * b * shear * gain2,
+            r * b * drawbar_slope * shear_gain, r * r * b * shear_slope * gain2)
 
 
 @njit(cache=True)
 def wheel_point(
     s, load_N, hk_state, r, b, r_shear, cohesion_Pa, phi, k, kc, kphi, n, c1, c2, c3,
     exit_mode, rear_mode, balance, projected, nodes, weights, snodes, sweights,
-    theta_s_known=-1.0,
+    theta_s_known=-1.0, shear_gain=1.0, bulldozing=0.0, n1=0.0,
 ):
     """One wheel, one operating point. ``hk_state`` < 0 means steady state c2·|s|;
     ``theta_s_known`` ≥ 0 skips the eq. (10) solve (hot loops pass a tabulated value).
 
+    The physical effects of ``rover_hil.discrepancy.effects`` that are not a change of
+    ``r_shear`` or ``c3`` alone (see :func:`effect_terms`) enter through the last three
+    arguments, each neutral at its default: ``shear_gain`` (grouser, g = 1 + Δr/r, see
+    :func:`contact_forces`), ``bulldozing`` (K_b: DP − K_b·b·(hs + hk)², no torque) and
+    ``n1`` (slip sinkage: n → n + n1·|s| wherever n enters, eqs. 6, 8 and 10; with
+    n1 ≠ 0 a tabulated ``theta_s_known``, built for one n, is ignored and eq. (10) is
+    solved). These reproduce ``WheelModel.evaluate`` of the same effects.
+
     Returns (drawbar_pull_N, torque_Nm, vertical_force_N, hs, hk, theta_s, theta_f,
-    theta_r, theta_m, d(drawbar pull)/ds, d(torque)/ds)."""
+    theta_r, theta_m, d(drawbar pull)/ds, d(torque)/ds). The slip derivatives are those
+    through the shear displacement, scaled by the shear gain; the bulldozing resistance
+    depends on s only through the kinetic sinkage, a state of the rover's step, and the
+    derivative through n1·|s| is left out (the stalled-rover tests check the rover step
+    stays quiet without it)."""
+    if n1 != 0.0:
+        n = n + n1 * abs(s)
+        theta_s_known = -1.0
     bekker = kc / b + kphi
     tan_phi = math.tan(phi)
     if theta_s_known >= 0.0:
@@ -306,8 +328,11 @@ def wheel_point(
         theta_r, theta_m = _angles(theta_f, s, c1, c3, exit_mode)
         fz, dp, tq, dp_ds, tq_ds = contact_forces(
             s, theta_f, theta_r, theta_m, r, b, r_shear, cohesion_Pa, tan_phi, k, bekker, n,
-            rear_mode, nodes, weights,
+            rear_mode, nodes, weights, shear_gain,
         )
+        if bulldozing != 0.0:
+            h = hs + hk
+            dp = dp - bulldozing * b * (h * h)
         return dp, tq, fz, hs, hk, theta_s, theta_f, theta_r, theta_m, dp_ds, tq_ds
     # Vertical balance: the entry angle at which eq. (3) carries the load. Fz grows
     # monotonically with θf over the physical range; Illinois false position on it.
@@ -340,12 +365,17 @@ def wheel_point(
                 side = 1
     elif f_lo >= 0.0:
         theta_f = lo
+    # The balance is solved on the unscaled eq. (3), as the grouser effect defines it;
+    # the forces at the balanced θf then carry the shear gain.
     theta_r, theta_m = _angles(theta_f, s, c1, c3, exit_mode)
     fz, dp, tq, dp_ds, tq_ds = contact_forces(
         s, theta_f, theta_r, theta_m, r, b, r_shear, cohesion_Pa, tan_phi, k, bekker, n,
-        rear_mode, nodes, weights,
+        rear_mode, nodes, weights, shear_gain,
     )
     hk = r * (1.0 - math.cos(theta_f)) - hs
+    if bulldozing != 0.0:
+        h = hs + hk
+        dp = dp - bulldozing * b * (h * h)
     return dp, tq, fz, hs, hk, theta_s, theta_f, theta_r, theta_m, dp_ds, tq_ds
 
 
@@ -431,6 +461,64 @@ def evaluate_arrays(options: ModelOptions = DEFAULT, **inputs) -> WheelSoilResul
     )
     values = {k: out[i].reshape(shape) for i, k in enumerate(_OUTPUT_ORDER)}
     return WheelSoilResult(slip=arrays[0].copy(), load_N=arrays[1].copy(), **values)
+
+
+# ---------------------------------------------------------------------------------
+# Named model effects (``rover_hil.discrepancy.effects``) as kernel parameters, for
+# callers of ``wheel_point`` that cannot post-process its outputs (the rover's step).
+
+PLANT_EFFECTS = ("grouser", "slip_sinkage", "bulldozing", "exit_angle")
+INSTRUMENT_EFFECTS = ("dp_sensor_offset", "sinkage_sensor_offset", "torque_sensor_offset")
+
+
+@dataclass(frozen=True)
+class EffectTerms:
+    """What the physical effects of a fitted model change in ``wheel_point``'s arguments.
+
+    ``grouser`` (Δr): ``shear_radius_m`` + Δr in j and ``shear_gain`` = 1 + Δr/r on the
+    shear integrals; ``exit_angle`` (Δ): ``c3`` ± Δ (− for the literal reading of eq. 14);
+    ``bulldozing`` (K_b) and ``slip_sinkage`` (n1) as they are. With no effects every field
+    is the parameter set's own value or the kernel's neutral default."""
+
+    shear_radius_m: float
+    c3: float
+    shear_gain: float = 1.0
+    bulldozing_N_m3: float = 0.0
+    n1: float = 0.0
+
+
+def effect_terms(parameters: ParameterSet, options: ModelOptions,
+                 effects=()) -> EffectTerms:
+    """Map ``(name, value)`` effects onto kernel parameters, exactly as each effect's
+    ``transform_inputs``/``transform_outputs`` defines it. Instrument effects (sensor
+    offsets) are not physics: pass ``WheelModel.physical().effects``."""
+    wheel, soil = parameters.wheel, parameters.soil
+    terms = {"shear_radius_m": wheel.effective_shear_radius_m, "c3": soil.c3}
+    seen = set()
+    for name, value in effects:
+        value = float(value)
+        if name in seen:
+            raise ValueError(f"effect {name} is given more than once")
+        seen.add(name)
+        if not math.isfinite(value):
+            raise ValueError(f"effect {name}: value must be a finite number, got {value!r}")
+        if name == "grouser":
+            terms["shear_radius_m"] = terms["shear_radius_m"] + value
+            terms["shear_gain"] = 1.0 + value / wheel.radius_m
+        elif name == "exit_angle":
+            sign = -1.0 if options.exit_angle == "literal" else 1.0
+            terms["c3"] = terms["c3"] + sign * value
+        elif name == "bulldozing":
+            terms["bulldozing_N_m3"] = value
+        elif name == "slip_sinkage":
+            terms["n1"] = value
+        elif name in INSTRUMENT_EFFECTS:
+            raise ValueError(f"effect {name} is an instrument effect, not physics: the plant "
+                             f"runs the model's physical part (WheelModel.physical())")
+        else:
+            raise ValueError(f"effect {name!r} has no plant mapping; the plant runs "
+                             f"{', '.join(PLANT_EFFECTS)}")
+    return EffectTerms(**terms)
 
 
 @dataclass(frozen=True)
