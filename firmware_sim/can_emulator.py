@@ -7,7 +7,11 @@ kernel has no CAN, an emulated USB–CAN adapter speaking SLCAN on a pty
 A real adapter set to another bitrate than the bus's sees only error frames; the emulated
 adapter does the same: while the host's ``S`` command asked for another bitrate than the
 emulated bus runs at, no frame passes either way (``bitrate_mismatch_frames``).
-A virtual bus carries frames as fast as the processes run: there is no bit-time pacing.
+A virtual bus carries frames as fast as the processes run. Paced (the default in
+realtime), the emulator gives every frame its bit time at the configured bitrate on one
+shared bus (`firmware_sim.pacing.CanBusPacer`), so that a realtime run cannot carry more
+than a real bus would; in lockstep, pacing is off unless asked for, since simulated time
+does not depend on it.
 """
 
 from __future__ import annotations
@@ -19,6 +23,7 @@ from rover_hil.transport import TransportError, TransportTimeout
 from rover_hil.transport.can_bus import CanTransport
 
 from .board import Board
+from .pacing import CanBusPacer
 from .slcan import SlcanAdapterBus
 
 READ_FRAMES = 256
@@ -26,9 +31,10 @@ IDLE_WAKEUP_S = 0.05  # longest the loop sleeps: how soon it notices a stop requ
 
 
 class CanEmulator:
-    def __init__(self, transport: CanTransport, config, plant, *, bitrate: int):
+    def __init__(self, transport: CanTransport, config, plant, *, bitrate: int, paced: bool = False):
         self.transport = transport
         self.bitrate = bitrate
+        self.pacer = CanBusPacer(bitrate) if paced else None
         self.stop_requested = False
         self.write_drops = 0
         self.bitrate_mismatch_frames = 0
@@ -49,25 +55,48 @@ class CanEmulator:
         if self._mismatched():
             self.bitrate_mismatch_frames += len(frames)
             return
+        if self.pacer is not None:
+            self.pacer.push_tx(frames, time.monotonic())
+        else:
+            self._write(frames)
+
+    def _write(self, frames) -> None:
         try:
             self.transport.write(frames)
         except TransportTimeout:
             self.write_drops += 1  # nobody acknowledges on the bus: the frames are gone
 
     def run(self) -> None:
-        board, transport, decoder = self.board, self.transport, self.decoder
+        board, transport, decoder, pacer = self.board, self.transport, self.decoder, self.pacer
         monotonic = time.monotonic
         while not self.stop_requested:
             now = monotonic()
             board.poll(now)
-            timeout = max(0.0, min(board.next_deadline(), now + IDLE_WAKEUP_S) - monotonic())
-            frames = transport.read(READ_FRAMES, timeout)
+            if pacer is not None:
+                due = pacer.due_rx(now)
+                if due:
+                    board.receive_can(decoder, due, now)
+                due = pacer.due_tx(monotonic())
+                if due:
+                    self._write(due)
+            deadline = min(board.next_deadline(), now + IDLE_WAKEUP_S)
+            if pacer is not None:
+                deadline = min(deadline, pacer.next_deadline())
+            timeout = max(0.0, deadline - monotonic())
+            if pacer is None or pacer.has_room:
+                frames = transport.read(READ_FRAMES, timeout)
+            else:
+                time.sleep(timeout)
+                continue
             if not frames:
                 continue
             if self._mismatched():
                 self.bitrate_mismatch_frames += len(frames)
                 continue
-            board.receive_can(decoder, frames, monotonic())
+            if pacer is not None:
+                pacer.push_rx(frames, monotonic())
+            else:
+                board.receive_can(decoder, frames, monotonic())
 
     def stats(self) -> dict:
         board = self.board
@@ -75,6 +104,8 @@ class CanEmulator:
                  "can": self.decoder.counters, "can_frames_tx": self.transport.frames_tx,
                  "can_frames_rx": self.transport.frames_rx, "write_drops": self.write_drops,
                  "bitrate_mismatch_frames": self.bitrate_mismatch_frames,
+                 "paced": self.pacer is not None,
+                 "tx_frames_dropped": self.pacer.frames_dropped if self.pacer is not None else 0,
                  "plant_requests": board.plant.requests, "plant_steps": board.plant.steps,
                  "board_time_s": board.time_s}
         if self._adapter is not None:

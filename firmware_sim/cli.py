@@ -29,8 +29,9 @@ from .emulator import EmulatorError, ServeOptions, serve
 @click.option("--baud", type=click.IntRange(min=50, max=4_000_000), default=115_200,
               show_default=True, help="Line rate, 8N1.")
 @click.option("--pace/--no-pace", default=None,
-              help="Pace bytes at the baud rate. Default: on for a pty, off for --port (a "
-                   "UART paces itself).")
+              help="Pace bytes at the baud rate (CAN: frames at the bitrate). Default: on for "
+                   "a pty, off for --port (a UART paces itself); CAN: on in realtime, off in "
+                   "lockstep.")
 @click.option("--lockstep/--realtime", "lockstep", default=False, show_default=True,
               help="Lockstep: the plant advances one control period per SET_DUTY, as fast as "
                    "the loop goes, reproducible with a seed. Realtime: the plant follows the "
@@ -57,17 +58,21 @@ from .emulator import EmulatorError, ServeOptions, serve
               help='Write {"port", "pid", "plant_pid", ...} as JSON here once accepting bytes.')
 @click.option("--stats-file", type=click.Path(dir_okay=False), default=None,
               help="Write the boards' counters as JSON here on exit.")
+@click.option("--model", "model", default=None, metavar="FILE",
+              help="Run the plant with this fitted wheel model (the model.json of "
+                   "`rover-hil discrepancy ... --out DIR`): its parameters, options and "
+                   "physical effects. Default: the paper's dry sand, no effects.")
 @can_bus_options
 @click.option("--json", "as_json", is_flag=True, help="Print the exit statistics as JSON.")
 def emulate(link, use_pty, port, baud, pace, lockstep, terrain, scenario, suspension, seed,
-            control_period, telemetry_rate, watchdog, truth_log, ready_file, stats_file, as_json,
-            **can_kwargs):
+            control_period, telemetry_rate, watchdog, truth_log, ready_file, stats_file, model,
+            as_json, **can_kwargs):
     """Emulated rover boards and the plant behind them, until SIGINT or SIGTERM."""
     can_settings = can_settings_from(can_kwargs)
     if use_pty and port:
         raise click.UsageError("give either --pty or --port, not both")
-    if link == "can" and (use_pty or port or pace):
-        raise click.UsageError("--pty, --port and --pace are for --link serial; a CAN bus is "
+    if link == "can" and (use_pty or port):
+        raise click.UsageError("--pty and --port are for --link serial; a CAN bus is "
                                "--can-interface/--can-channel")
     if link == "serial" and can_settings != CanSettings(options={}):
         raise click.UsageError("the --can-* options need --link can")
@@ -81,7 +86,7 @@ def emulate(link, use_pty, port, baud, pace, lockstep, terrain, scenario, suspen
         raise click.UsageError(str(exc)) from None
     options = ServeOptions(port=port, baud=baud, pace=pace, terrain=terrain,
                            suspension=suspension, truth_log=truth_log, ready_file=ready_file,
-                           stats_file=stats_file, link=link, can=can_settings)
+                           stats_file=stats_file, link=link, can=can_settings, model=model)
     try:
         stats = serve(config, options, announce=lambda text: click.echo(text))
     except EmulatorError as exc:

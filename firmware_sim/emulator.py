@@ -21,6 +21,7 @@ import time
 from dataclasses import dataclass
 from pathlib import Path
 
+from rover_hil.plant.process import describe_model, load_plant_model
 from rover_hil.transport import (
     PtyTransport,
     SerialTransport,
@@ -153,6 +154,7 @@ class ServeOptions:
     plant_start_timeout_s: float = 300.0
     link: str = "serial"  # or "can"
     can: object = None  # rover_hil.cli.can_options.CanSettings, for link "can"
+    model: str | None = None  # wheel model.json for the plant (rover-hil discrepancy --out)
 
 
 def reduce_timer_slack() -> bool:
@@ -187,6 +189,15 @@ def serve(config: BoardConfig, options: ServeOptions, announce=print) -> dict:
         folder = Path(options.truth_log).resolve().parent
         if not folder.is_dir():
             raise EmulatorError(f"cannot write the truth log: folder {folder} does not exist")
+    model_line = describe_model(None)
+    if options.model is not None:
+        # Checked here, before the slow plant start, with the loader the plant uses.
+        from rover_hil.discrepancy.errors import ModelFileError
+
+        try:
+            model_line = describe_model(load_plant_model(options.model), options.model)
+        except ModelFileError as exc:
+            raise EmulatorError(str(exc)) from None
     emulator: Emulator | None = None
     phase = "starting"  # then "running", then "stopping"
 
@@ -208,7 +219,7 @@ def serve(config: BoardConfig, options: ServeOptions, announce=print) -> dict:
             from .can_emulator import open_board_bus
 
             transport, reach = open_board_bus(options.can, options.can.log)
-            paced = False
+            paced = config.time_mode == "realtime" if options.pace is None else options.pace
         elif options.port is None:
             transport = PtyTransport(options.baud)
             paced = True if options.pace is None else options.pace
@@ -216,15 +227,18 @@ def serve(config: BoardConfig, options: ServeOptions, announce=print) -> dict:
             transport = SerialTransport(options.port, options.baud, write_timeout_s=0.5)
             paced = False if options.pace is None else options.pace
         plant = PlantLink(terrain=options.terrain, suspension=options.suspension,
-                          dt_s=options.plant_dt_s, truth_log=options.truth_log)
+                          dt_s=options.plant_dt_s, truth_log=options.truth_log,
+                          model=options.model)
         plant.wait_ready(options.plant_start_timeout_s)
         if options.link == "can":
             from .can_emulator import CanEmulator
 
-            emulator = CanEmulator(transport, config, plant, bitrate=transport.bitrate)
+            emulator = CanEmulator(transport, config, plant, bitrate=transport.bitrate,
+                                   paced=paced)
             port = reach["port"]
             where = (f"CAN node {reach['can_node']} via {reach['can_interface']} on "
-                     f"{reach['can_channel']}, {transport.bitrate} bit/s")
+                     f"{reach['can_channel']}, {transport.bitrate} bit/s, "
+                     f"{'paced' if paced else 'unpaced'}")
         else:
             emulator = Emulator(transport, config, plant, baud=options.baud, paced=paced)
             port = transport.slave_path if isinstance(transport, PtyTransport) else options.port
@@ -232,13 +246,13 @@ def serve(config: BoardConfig, options: ServeOptions, announce=print) -> dict:
         info = {"port": port, "link": options.link, "pid": os.getpid(), "plant_pid": plant.pid,
                 "baud": options.baud, "paced": paced, "time_mode": config.time_mode,
                 "seed": config.seed, "terrain": options.terrain, "truth_log": options.truth_log,
-                **reach}
+                "model": options.model, "wheel_model": model_line, **reach}
         if options.ready_file:
             _write_json_atomically(options.ready_file, info)
         if options.link == "can":
             where = f"{where} ({config.time_mode}"
         announce(f"rover-hil boards listening on {where}, terrain {options.terrain}, "
-                 f"seed {config.seed}; plant pid {plant.pid})")
+                 f"seed {config.seed}; plant pid {plant.pid}, {model_line})")
         phase = "running"
         emulator.run()
     except _Shutdown:

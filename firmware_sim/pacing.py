@@ -106,3 +106,67 @@ class RxPacer:
 
     def next_deadline(self) -> float:
         return self._pieces[0][0] if self._pieces else math.inf
+
+
+class CanBusPacer:
+    """One CAN bus, both directions: a frame occupies the bus for its bits at ``bitrate``
+    (`protocol.can.frame_bits`, interframe space included; bit stuffing, which adds up to
+    a fifth, is not modelled), so the boards' frames wait for the host's and for each
+    other's, and neither side gets more through than the bus carries.
+
+    A frame becomes due when its last bit is on the bus: the boards' frames are then
+    written to the link, the host's handed to the firmware. At most ``capacity_frames``
+    wait in each direction; beyond that the boards' frames are dropped (counted: a CAN
+    controller's full transmit buffer) and the emulator stops reading the host's.
+    """
+
+    def __init__(self, bitrate: int, capacity_frames: int = 256):
+        from protocol.can import frame_bits
+
+        self._bit_time_s = 1.0 / bitrate
+        self._bits = [frame_bits(dlc) for dlc in range(9)]
+        self.capacity_frames = capacity_frames
+        self._bus_free_at = -math.inf
+        self._tx: deque[tuple[float, tuple[int, bytes]]] = deque()
+        self._rx: deque[tuple[float, object]] = deque()
+        self.frames_dropped = 0
+
+    def _occupy(self, dlc: int, now: float) -> float:
+        start = max(now, self._bus_free_at)
+        self._bus_free_at = start + self._bits[min(dlc, 8)] * self._bit_time_s
+        return self._bus_free_at
+
+    @property
+    def has_room(self) -> bool:
+        return len(self._rx) < self.capacity_frames
+
+    def push_tx(self, frames, now: float) -> bool:
+        """The boards' (identifier, data) frames of one message; all or none are queued."""
+        if len(self._tx) + len(frames) > self.capacity_frames:
+            self.frames_dropped += len(frames)
+            return False
+        for frame in frames:
+            self._tx.append((self._occupy(len(frame[1]), now), frame))
+        return True
+
+    def push_rx(self, messages, now: float) -> None:
+        """Frames just read from the host; they went onto the bus no earlier than ``now``."""
+        for message in messages:
+            self._rx.append((self._occupy(len(message.data), now), message))
+
+    @staticmethod
+    def _due(queue: deque, now: float) -> list:
+        out = []
+        while queue and queue[0][0] <= now:
+            out.append(queue.popleft()[1])
+        return out
+
+    def due_tx(self, now: float) -> list:
+        return self._due(self._tx, now)
+
+    def due_rx(self, now: float) -> list:
+        return self._due(self._rx, now)
+
+    def next_deadline(self) -> float:
+        return min(self._tx[0][0] if self._tx else math.inf,
+                   self._rx[0][0] if self._rx else math.inf)

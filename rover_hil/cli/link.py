@@ -47,8 +47,8 @@ def start_emulator(out_dir: Path, *, terrain: str, seed: int, pace: bool, lockst
     ready = out_dir / "emulator-ready.json"
     with contextlib.suppress(FileNotFoundError):
         ready.unlink()
-    where = ["--pty", "--pace" if pace else "--no-pace"] if link == "serial" else ["--link", "can"]
-    command = [sys.executable, "-m", "firmware_sim", *where,
+    where = ["--pty"] if link == "serial" else ["--link", "can"]
+    command = [sys.executable, "-m", "firmware_sim", *where, "--pace" if pace else "--no-pace",
                "--lockstep" if lockstep else "--realtime",
                "--terrain", terrain, "--seed", str(seed), "--truth-log", str(out_dir / "truth.csv"),
                "--ready-file", str(ready), "--stats-file", str(out_dir / "board-stats.json"), *extra]
@@ -131,7 +131,8 @@ def run_one(out_dir: Path, scenario, controller_name: str, *, seed: int, pace: b
 @click.option("--seed", type=click.IntRange(min=0), default=0, show_default=True,
               help="Seed of the boards' sensor noise.")
 @click.option("--pace/--no-pace", default=False, show_default=True,
-              help="Pace the link at 115200 baud (about 100 cycles/s) instead of running flat out.")
+              help="Pace the link at 115200 baud (about 100 cycles/s), or the CAN bus at "
+                   "500 kbit/s, instead of running flat out.")
 @click.option("--link", type=click.Choice(("serial", "can")), default="serial", show_default=True,
               help="The host link: RS-232C frames over a pty, or CAN frames through an emulated "
                    "SLCAN USB-CAN adapter on a pty (python-can's slcan driver on the host).")
@@ -156,8 +157,6 @@ def demo(out_dir, scenario_name, velocity_source, slip_target, seed, pace, link,
         out_dir.mkdir(parents=True, exist_ok=True)
     except OSError as exc:
         raise click.ClickException(f"cannot create output folder {out_dir}: {exc.strerror}") from None
-    if link == "can" and pace:
-        raise click.UsageError("--pace is for the serial link: the emulated CAN bus is not paced")
     started = time.monotonic()
     summaries = {}
     for name in ("speed", "slip"):

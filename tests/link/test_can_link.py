@@ -13,7 +13,7 @@ import can
 import cantools
 import pytest
 
-from protocol import MESSAGES, CanDecoder
+from protocol import MESSAGES, CanDecoder, can_budget
 from protocol.can import HOST, message_segments
 
 from .conftest import read_log, run_drive
@@ -126,6 +126,21 @@ def test_fig12_gives_the_same_trajectory_over_can_as_over_serial(tmp_path):
             over_can[name]["link"]["bus"]["can_frames"]
     for key in ("max_slip", "distance_m", "final_sinkage_m"):
         assert over_can["slip"][key] == serial["slip"][key]
+
+
+def test_a_paced_realtime_bus_carries_no_more_than_its_bitrate(emulator):
+    board = emulator("--link", "can", "--can-bitrate", "125000", lockstep=False, pace=True,
+                     pty=False)
+    assert board.info["paced"]
+    result = run_drive("--ready-file", str(board.ready_file), "--duration", "1.5", "--rate", "0",
+                       "--watchdog", "2", "--json")
+    assert result.returncode == 0, result.stderr
+    summary = json.loads(result.stdout)
+    budget = can_budget(125_000)
+    # Each SET_DUTY + TELEMETRY exchange needs its bits on the bus: at 125 kbit/s that caps
+    # request/response control well below the 100+ Hz a virtual bus would allow.
+    assert summary["control_rate_hz"] <= 1 / budget.exchange_time_s * 1.02
+    assert summary["bus"]["wall_load_percent"] <= 102
 
 
 def test_a_host_at_another_bitrate_hears_nothing_and_says_so(emulator):

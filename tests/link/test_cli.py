@@ -159,7 +159,9 @@ def test_drive_can_start_together_with_the_emulator_through_its_ready_file(tmp_p
 
 
 def test_drive_wants_exactly_one_of_port_and_ready_file(tmp_path):
-    _one_sentence_error(run_drive(), "either --port or --ready-file")
+    _one_sentence_error(run_drive(), "give --port (or --ready-file, or --link can)")
+    _one_sentence_error(run_drive("--port", "/dev/null", "--ready-file", str(tmp_path / "r.json")),
+                        "either --port or --ready-file, not both")
     (tmp_path / "bad.json").write_text("{}")
     _one_sentence_error(run_drive("--ready-file", str(tmp_path / "bad.json")), "no port in it")
 
