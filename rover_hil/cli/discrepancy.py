@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import math
 from dataclasses import fields, replace
 from pathlib import Path
 
@@ -133,6 +134,9 @@ def _starting_model(ctx, params_name: str | None, flags: dict, radius, width) ->
                    "friction_angle_deg, shear_deformation_m, cohesion_Pa, c2_m, and with a "
                    "sinkage channel also bekker_modulus_N_m_n2, n. Known: "
                    + ", ".join(SOIL_PARAMETERS) + ".")
+@click.option("--bound", "bounds", multiple=True, metavar="NAME=LO:HI",
+              help="Plausible range of a soil parameter for the soil measured, in place of the "
+                   "library's generic one (repeatable), e.g. cohesion_Pa=0:1000 for a dry sand.")
 @click.option("--effects", "effect_names", multiple=True, metavar="NAMES",
               help="Library effects to test (comma-separated); default all "
                    "(see rover-hil effects).")
@@ -154,7 +158,7 @@ def _starting_model(ctx, params_name: str | None, flags: dict, radius, width) ->
 @click.option("--quiet", is_flag=True, help="No progress messages.")
 @click.pass_context
 def discrepancy(ctx, data, columns, where, holdout, params_name, soil_mode, calibrate_names,
-                effect_names, noise, wheel_radius, wheel_width, starts, out_dir, no_plots,
+                bounds, effect_names, noise, wheel_radius, wheel_width, starts, out_dir, no_plots,
                 as_json, quiet, **flags):
     """Find where the wheel model and the measurements in DATA disagree, name the missing
     effect, add it, and show the gap shrink.
@@ -216,7 +220,8 @@ def discrepancy(ctx, data, columns, where, holdout, params_name, soil_mode, cali
                 f"unknown soil parameter '{name}'; known: {', '.join(SOIL_PARAMETERS)}",
                 param_hint="--calibrate")
     settings = Settings(
-        soil_parameters=soil_names, library=library, soil_mode=soil_mode,
+        soil_parameters=soil_names, bounds=_parse_bounds(bounds), library=library,
+        soil_mode=soil_mode,
         noise=_parse_noise(noise), starts=starts,
         progress=None if quiet else (lambda message: click.echo(message, err=True)),
     )
@@ -225,7 +230,8 @@ def discrepancy(ctx, data, columns, where, holdout, params_name, soil_mode, cali
     except DiscrepancyError as exc:
         raise click.ClickException(str(exc)) from None
     extra = {"command": {"data": str(data), "where": list(where), "holdout": list(holdout),
-                         "columns": list(columns), "params": params_name or "paper-dry-sand"}}
+                         "columns": list(columns), "params": params_name or "paper-dry-sand",
+                         "bounds": list(bounds)}}
     summary = write_outputs(result, out_dir, plots=not no_plots, extra=extra)
     if as_json:
         click.echo(json.dumps(jsonable(summary), indent=1))
@@ -240,6 +246,28 @@ def discrepancy(ctx, data, columns, where, holdout, params_name, soil_mode, cali
             click.echo(f"  held-out RMSE {c}: start {start:.4g}, baseline {before:.4g} → "
                        f"final {after:.4g}")
         click.echo(f"  wrote {out_dir / 'report.md'}")
+
+
+def _parse_bounds(pairs: tuple[str, ...]) -> dict[str, tuple[float, float]]:
+    bounds = {}
+    for pair in pairs:
+        name, sep, span = pair.partition("=")
+        lo, colon, hi = span.partition(":")
+        try:
+            if not sep or not colon:
+                raise ValueError
+            low, high = float(lo), float(hi)
+        except ValueError:
+            raise click.BadParameter(f"{pair!r}: use NAME=LO:HI, e.g. cohesion_Pa=0:1000",
+                                     param_hint="--bound") from None
+        name = name.strip()
+        if name not in SOIL_PARAMETERS:
+            raise click.BadParameter(f"unknown soil parameter '{name}'; known: "
+                                     f"{', '.join(SOIL_PARAMETERS)}", param_hint="--bound")
+        if not (math.isfinite(low) and math.isfinite(high) and low < high):
+            raise click.BadParameter(f"{pair!r}: need finite LO < HI", param_hint="--bound")
+        bounds[name] = (low, high)
+    return bounds
 
 
 commands = [effects, discrepancy]

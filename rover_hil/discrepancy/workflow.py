@@ -33,11 +33,13 @@ from __future__ import annotations
 import math
 import time
 from collections.abc import Callable
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass, field, replace
 
 import numpy as np
 
 from .calibrate import (
+    SOIL_PARAMETERS,
+    FitParameter,
     FitProblem,
     FitResult,
     Prior,
@@ -77,6 +79,9 @@ NOMINAL_RESOLUTION = {"drawbar_pull_N": 0.2, "torque_Nm": 0.01, "sinkage_m": 0.0
 @dataclass
 class Settings:
     soil_parameters: tuple[str, ...] | None = None  # None: what the channels identify
+    # Soil parameter bounds that replace the library's generic ones (what is plausible for
+    # the soil measured: a dry sand has next to no cohesion), name -> (lower, upper).
+    bounds: dict[str, tuple[float, float]] = field(default_factory=dict)
     library: tuple[str, ...] | None = None  # None: every effect
     soil_mode: str = "free"  # free | prior | fixed
     noise: dict[str, float] = field(default_factory=dict)
@@ -95,6 +100,16 @@ class Settings:
     def say(self, message: str) -> None:
         if self.progress is not None:
             self.progress(message)
+
+    def soil_parameter(self, name: str) -> FitParameter:
+        p = fit_parameter(name)
+        if name not in self.bounds:
+            return p
+        lower, upper = self.bounds[name]
+        if not lower < upper or (p.log and lower <= 0):
+            raise DiscrepancyError(f"bounds of {name} must be {'0 < ' if p.log else ''}lower < "
+                                   f"upper, not {lower:g}:{upper:g}")
+        return replace(p, lower=float(lower), upper=float(upper))
 
 
 @dataclass
@@ -218,8 +233,6 @@ class DiscrepancyResult:
     def final_model(self) -> WheelModel:
         """The improved model, carrying its calibration (for use as a prior) and, for
         every soil effect tested and not added, what these data said about its value."""
-        from dataclasses import replace
-
         record = self.final.calibration_record()
         estimates = {}
         for c in sorted(self.candidates, key=lambda c: c.round):
@@ -627,7 +640,11 @@ def run_discrepancy(dataset: Dataset, start_model: WheelModel,
     soil = (() if settings.soil_mode == "fixed"
             else tuple(settings.soil_parameters or default_soil_parameters(channels)))
     existing = [n for n, _ in start_model.effects]
-    free = [fit_parameter(n) for n in soil] + [effect_parameter(n) for n in existing]
+    unknown = sorted(set(settings.bounds) - set(SOIL_PARAMETERS))
+    if unknown:
+        raise DiscrepancyError(f"bounds for unknown soil parameters {unknown}; known: "
+                               f"{', '.join(SOIL_PARAMETERS)}")
+    free = [settings.soil_parameter(n) for n in soil] + [effect_parameter(n) for n in existing]
     prior = None
     if settings.soil_mode == "prior":
         prior = Prior.from_calibration(start_model.calibration)

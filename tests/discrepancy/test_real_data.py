@@ -30,6 +30,21 @@ def test_paper_points_fit_on_one_load_held_out_error_falls(paper_csv, tmp_path):
         assert effect["ci"][0] > 0 or effect["ci"][1] < 0
 
 
+def test_paper_points_fit_on_the_heavier_load_need_a_dry_sands_cohesion_bound(paper_csv, tmp_path):
+    """Six points at 34.3 N cannot tell friction from cohesion (r = -1): with the library's
+    generic cohesion range the fit leans on cohesion, which does not grow with load, and
+    predicts the 24.5 N points no better than the printed model. Bounded to what a dry
+    sand has (Wong's dry sand: 1.04 kPa) the friction angle carries the thrust instead."""
+    bounded = run_cli([str(paper_csv), "--where", "source=experiment", "--holdout", "load_N=24.5",
+                       "--bound", "cohesion_Pa=0:1000", "--out", str(tmp_path / "dry")])
+    printed = bounded["start"]["holdout_rmse"]["drawbar_pull_N"]
+    assert bounded["final"]["holdout_rmse"]["drawbar_pull_N"] < 0.9 * printed
+    parameters = {p["name"]: p for p in bounded["final"]["parameters"]}
+    assert parameters["cohesion_Pa"]["bounds"] == [0.0, 1000.0]
+    assert parameters["cohesion_Pa"]["value"] <= 1000.0
+    assert bounded["command"]["bounds"] == ["cohesion_Pa=0:1000"]
+
+
 def test_paper_points_both_loads(paper_csv, tmp_path):
     summary = run_cli([str(paper_csv), "--where", "source=experiment",
                        "--out", str(tmp_path / "paper")])
