@@ -30,12 +30,16 @@ changes at most 5 per second, as in the speed controller.
 
 from __future__ import annotations
 
+from typing import TYPE_CHECKING
+
 import numpy as np
 
 from ..estimation.slip import SlipEstimator
 from ..plant.motor import MotorParameters
-from ..plant.wheel_soil import WheelSoilModel
 from .base import Controller, Observation
+
+if TYPE_CHECKING:  # the compiled wheel model loads when a slip controller is built, not before
+    from ..plant.wheel_soil import WheelSoilModel
 
 GRAVITY_M_S2 = 9.81
 _LOAD_GRID_N = np.linspace(2.0, 250.0, 125)
@@ -68,7 +72,11 @@ class SlipController(Controller):
         self.gain = float(gain)
         self.integral_gain = float(integral_gain_per_s)
         self.rate_limit = float(duty_rate_limit_per_s)
-        model = wheel_model or WheelSoilModel()
+        if wheel_model is None:
+            from ..plant.wheel_soil import WheelSoilModel
+
+            wheel_model = WheelSoilModel()
+        model = wheel_model
         self.estimator = (estimator if isinstance(estimator, SlipEstimator)
                           else SlipEstimator(estimator, model.parameters.wheel.radius_m))
         self.motor = motor or MotorParameters()

@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 
 from ..control.base import Observation
-from ..plant.wheel_soil import STANDSTILL_SPEED_M_S, slip_ratio
+from ..plant.slip import STANDSTILL_SPEED_M_S, slip_ratio
 from .velocity import VelocityEstimator, make_velocity_estimator
 
 

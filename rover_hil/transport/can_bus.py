@@ -139,10 +139,14 @@ class CanTransport(Transport):
             dlc = min(len(message.data), 8)
             self.bits_rx += frame_bits(dlc)
             self.bits_rx_worst += frame_bits(dlc, True)
+        for message in frames:
+            # python-can's socketcan marks every frame sent from this machine as not received
+            # (MSG_DONTROUTE), and on vcan that is all of them; what reaches here was received.
+            message.is_rx = True
+            if message.channel is None:
+                message.channel = self.channel
         if self._logger is not None:
             for message in frames:
-                if message.channel is None:
-                    message.channel = self.channel
                 self._logger.on_message_received(message)
         return frames
 
