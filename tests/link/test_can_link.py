@@ -27,10 +27,12 @@ def can_emulator(emulator, *extra, **kwargs):
     return emulator("--link", "can", *extra, pty=False, **kwargs)
 
 
-def test_closed_loop_over_the_emulated_slcan_adapter_accounts_for_every_frame(emulator, tmp_path):
+@pytest.mark.parametrize("log_suffix", [".blf", ".asc"])
+def test_closed_loop_over_the_emulated_slcan_adapter_accounts_for_every_frame(emulator, tmp_path,
+                                                                             log_suffix):
     board = can_emulator(emulator)
     assert board.info["link"] == "can" and board.info["can_interface"] == "slcan"
-    log, can_log = tmp_path / "link.csv", tmp_path / "host.blf"
+    log, can_log = tmp_path / "link.csv", tmp_path / f"host{log_suffix}"
     result = run_drive("--ready-file", str(board.ready_file), "--duration", "1",
                        "--controller", "constant", "--set", "duty=0.4",
                        "--log", str(log), "--can-log", str(can_log), "--json")
@@ -126,6 +128,26 @@ def test_fig12_gives_the_same_trajectory_over_can_as_over_serial(tmp_path):
             over_can[name]["link"]["bus"]["can_frames"]
     for key in ("max_slip", "distance_m", "final_sinkage_m"):
         assert over_can["slip"][key] == serial["slip"][key]
+
+
+@pytest.mark.parametrize("how", ["environment", "config file"])
+def test_the_bus_can_come_from_python_cans_own_configuration(emulator, tmp_path, how):
+    board = can_emulator(emulator)
+    env = {k: v for k, v in os.environ.items() if not k.startswith("CAN_")}
+    args = ["--link", "can", "--duration", "0.2", "--json"]
+    if how == "environment":
+        env.update(CAN_INTERFACE="slcan", CAN_CHANNEL=board.info["can_channel"])
+        args += ["--can-option", "sleep_after_open=0"]
+    else:
+        config = tmp_path / "can.ini"
+        config.write_text(f"[default]\ninterface = slcan\nchannel = {board.info['can_channel']}\n"
+                          "bitrate = 500000\nsleep_after_open = 0\n")
+        args += ["--can-config", str(config)]
+    result = run_drive(*args, env=env)
+    assert result.returncode == 0, result.stderr
+    summary = json.loads(result.stdout)
+    assert summary["link"] == "can" and summary["control_cycles"] == 20
+    assert summary["port"] == f"slcan:{board.info['can_channel']}"
 
 
 def test_a_paced_realtime_bus_carries_no_more_than_its_bitrate(emulator):
