@@ -252,11 +252,14 @@ def _can_section() -> list[str]:
         "1. extended, remote or error frame, or an identifier that is not one of its frames "
         "(another node, the other direction): ignored [`foreign_frames`]",
         "2. DLC ≠ the frame's: dropped, with the message it belongs to [`length_errors`]",
-        "3. first segment: begins a message; one of the same type still incomplete is dropped "
+        "3. an exact repeat of the segment just taken (CAN's one double reception: an error in "
+        "the last bit of the end of frame makes the sender repeat a frame the receiver "
+        "already took): ignored [`duplicate_segments`]",
+        "4. first segment: begins a message; one of the same type still incomplete is dropped "
         "[`incomplete_messages`]",
-        "4. a later segment that is not the next one expected, whose `seq_tag` ≠ `seq & 0xFF`, "
+        "5. a later segment that is not the next one expected, whose `seq_tag` ≠ `seq & 0xFF`, "
         "or with no message begun: dropped, with the message so far [`stray_segments`]",
-        "5. last segment: the message is assembled [`frames_ok`] and only then acted on",
+        "6. last segment: the message is assembled [`frames_ok`] and only then acted on",
         "",
         "Every partial message dropped counts in `incomplete_messages`, and its bytes add to "
         "`bytes_discarded`. Nothing is answered (no NACK): the seq of a broken message cannot "
