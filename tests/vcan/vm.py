@@ -635,8 +635,12 @@ class VcanVM:
             "NUMBA_CACHE_DIR": str(self.cache_dir / "numba"),
         }
         folders = _write_jobs(jobs, run_dir, guest_env)
+        # The guest's /tmp is a fresh tmpfs; a checkout under the host's /tmp (a CI clone) must
+        # stay visible through it, at its own path, for the jobs and the editable install.
+        keep = REPO_ROOT if REPO_ROOT.is_relative_to("/tmp") else ""
         (run_dir / "vm.conf").write_text(
             f"SHARE_PATH={shlex.quote(str(run_dir))}\nCACHE_PATH={shlex.quote(str(self.cache_dir))}\n"
+            f"KEEP_PATH={shlex.quote(str(keep))}\n"
         )
         ready_file, done_file, failed_file = run_dir / "ready", run_dir / "done", run_dir / "init-failed"
         for stale in (ready_file, done_file, failed_file):
