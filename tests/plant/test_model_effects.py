@@ -32,6 +32,8 @@ from rover_hil.plant.wheel_soil import (
     wheel_point,
 )
 
+from .test_rover import assert_comes_to_rest_without_duty
+
 REFERENCE = Path(__file__).with_name("data") / "rover_before_effects.json"
 
 SINGLE = [("grouser", 0.02), ("bulldozing", 4e5), ("slip_sinkage", 0.4), ("exit_angle", 0.3)]
@@ -258,12 +260,7 @@ def test_a_stalled_rover_with_the_effects_does_not_chatter(effects):
 
 
 def test_a_rover_with_the_effects_comes_to_rest_without_duty():
-    rover = Rover(terrain=flat(), effects=ALL_PHYSICAL)
-    rover.run(np.full(4, 0.8), 3.0)
-    assert rover.truth().velocity_m_s > 0.1
-    rover.run(np.zeros(4), 5.0)
-    assert abs(rover.truth().velocity_m_s) < 2e-3
-    assert np.all(np.abs(rover.truth().omega_rad_s) < 0.05)
+    assert_comes_to_rest_without_duty(Rover(terrain=flat(), effects=ALL_PHYSICAL))
 
 
 def test_grousers_carry_the_rover_farther_and_bulldozing_less_far():

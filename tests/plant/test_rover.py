@@ -93,7 +93,10 @@ def test_constant_duty_on_flat_reaches_a_steady_speed_with_small_slip():
 
 
 def test_rover_comes_to_rest_without_duty():
-    rover = Rover(terrain=flat())
+    assert_comes_to_rest_without_duty(Rover(terrain=flat()))
+
+
+def assert_comes_to_rest_without_duty(rover: Rover) -> None:
     rover.run(np.full(4, 0.8), 3.0)
     assert rover.truth().velocity_m_s > 0.1
     rover.run(np.zeros(4), 5.0)
