@@ -23,6 +23,7 @@ _COMMANDS = {
     "emulate": "link",
     "drive": "link",
     "demo": "link",
+    "can-decode": "can_log",
 }
 
 

@@ -16,7 +16,7 @@ import pytest
 from protocol import MESSAGES, CanDecoder, can_budget
 from protocol.can import HOST, message_segments
 
-from .conftest import read_log, run_drive
+from .conftest import read_log, run_cli, run_drive
 from .test_traction import run_demo
 
 DBC = Path(__file__).resolve().parents[2] / "protocol" / "rover.dbc"
@@ -96,6 +96,26 @@ def test_recorded_can_traffic_decodes_with_cantools_as_with_the_codec(emulator, 
                 assert value == pytest.approx(message.fields[name], rel=1e-12, abs=1e-12), name
                 checked += 1
     assert checked == len(replayed) * len(TELEMETRY_FIELDS)
+    # `rover-hil can-decode` turns the CAN log back into the station's CSV log.
+    decoded = tmp_path / "decoded.csv"
+    result = run_cli("can-decode", str(can_log), "--out", str(decoded), "--json")
+    assert result.returncode == 0, result.stderr
+    assert json.loads(result.stdout)["incomplete_messages"] == 0
+
+    def comparable(rows):  # the log's clock differs; the controller's diagnostics stay home
+        return [{k: v for k, v in r.items() if k != "wall_time_s" and not k.startswith("diag")}
+                for r in rows]
+
+    assert comparable(read_log(decoded)) == comparable(read_log(log))
+
+
+def test_can_decode_of_a_file_that_is_no_can_log_is_one_sentence(tmp_path):
+    bogus = tmp_path / "bogus.log"
+    bogus.write_text("this is not candump output\n")
+    result = run_cli("can-decode", str(bogus), "--out", str(tmp_path / "out.csv"))
+    assert result.returncode != 0 and "Traceback" not in result.stderr
+    assert "bogus.log" in result.stderr
+    assert not (tmp_path / "out.csv").exists()
 
 
 def _telemetry_groups(frames, telemetry_ids):
