@@ -118,7 +118,7 @@ def run_one(out_dir: Path, scenario, controller_name: str, *, seed: int, pace: b
     return summary
 
 
-@click.command()
+@click.command(short_help="The paper's Fig. 12 over the HIL loop: speed control, then slip control.")
 @click.option("--out", "out_dir", type=click.Path(file_okay=False, path_type=Path),
               default=Path("demo-out"), show_default=True, help="Folder for the logs, plots and summary.")
 @click.option("--scenario", "scenario_name", default="fig12", show_default=True,
