@@ -8,7 +8,8 @@
   ...); it carries CAN frames rather than bytes (imported on demand: python-can is only
   loaded by programs that use CAN).
 - `TransportWrapper`: forwards everything; `CorruptingTransport` is one that injects
-  seeded line noise (bit flips, truncated and dropped frames, garbage, oversize runs).
+  seeded line noise (bit flips, truncated and dropped frames, garbage, oversize runs);
+  `can_faults.CanFaultTransport` the CAN bus's faults (lost, repeated, swapped, short frames).
 """
 
 from .base import Transport, TransportError, TransportTimeout, TransportWrapper
