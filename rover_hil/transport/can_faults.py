@@ -23,6 +23,7 @@ import can
 import numpy as np
 
 from .base import TransportWrapper
+from .faults import check_probabilities, direction_generators
 
 
 @dataclass(frozen=True)
@@ -35,11 +36,8 @@ class CanFaults:
     swap: float = 0.0
 
     def __post_init__(self):
-        for name in ("drop", "truncate", "duplicate", "swap"):
-            if not 0.0 <= getattr(self, name) <= 1.0:
-                raise ValueError(f"{name} probability {getattr(self, name)} outside [0, 1]")
-        if self.drop + self.truncate > 1.0:
-            raise ValueError("drop + truncate must not exceed 1")
+        check_probabilities(self, ("drop", "truncate", "duplicate", "swap"),
+                            exclusive=("drop", "truncate"))
 
 
 @dataclass
@@ -121,7 +119,7 @@ class CanFaultTransport(TransportWrapper):
     def __init__(self, inner, *, read: CanFaults = CanFaults(), write: CanFaults = CanFaults(),
                  seed: int = 0, skip_frames: int = 0):
         super().__init__(inner)
-        rng_read, rng_write = (np.random.default_rng(s) for s in np.random.SeedSequence(seed).spawn(2))
+        rng_read, rng_write = direction_generators(seed)
         self.reading = FrameFaulter(read, rng_read, skip_frames)
         self.writing = FrameFaulter(write, rng_write, skip_frames)
 

@@ -21,6 +21,21 @@ from .base import Transport, TransportWrapper
 HOLD_LIMIT = 2 * MAX_WIRE_LEN
 
 
+def check_probabilities(settings, names: tuple[str, ...], exclusive: tuple[str, ...]) -> None:
+    """Each of ``names`` a probability; those in ``exclusive`` (one action per frame) sum to ≤ 1."""
+    for name in names:
+        if not 0.0 <= getattr(settings, name) <= 1.0:
+            raise ValueError(f"{name} probability {getattr(settings, name)} outside [0, 1]")
+    if sum(getattr(settings, name) for name in exclusive) > 1.0:
+        raise ValueError(f"{' + '.join(exclusive)} must not exceed 1")
+
+
+def direction_generators(seed: int) -> tuple[np.random.Generator, np.random.Generator]:
+    """Independent generators for the read and the write direction of one seed."""
+    read, write = np.random.SeedSequence(seed).spawn(2)
+    return np.random.default_rng(read), np.random.default_rng(write)
+
+
 @dataclass(frozen=True)
 class Corruption:
     """Probabilities per frame; at most one destructive action (flip, truncate, drop)."""
@@ -32,11 +47,8 @@ class Corruption:
     oversize: float = 0.0
 
     def __post_init__(self):
-        for name in ("bit_flip", "truncate", "drop", "garbage", "oversize"):
-            if not 0.0 <= getattr(self, name) <= 1.0:
-                raise ValueError(f"{name} probability {getattr(self, name)} outside [0, 1]")
-        if self.bit_flip + self.truncate + self.drop > 1.0:
-            raise ValueError("bit_flip + truncate + drop must not exceed 1")
+        check_probabilities(self, ("bit_flip", "truncate", "drop", "garbage", "oversize"),
+                            exclusive=("bit_flip", "truncate", "drop"))
 
     @property
     def active(self) -> bool:
@@ -138,7 +150,7 @@ class CorruptingTransport(TransportWrapper):
     def __init__(self, inner: Transport, *, read: Corruption = Corruption(),
                  write: Corruption = Corruption(), seed: int = 0, skip_frames: int = 0):
         super().__init__(inner)
-        rng_read, rng_write = (np.random.default_rng(s) for s in np.random.SeedSequence(seed).spawn(2))
+        rng_read, rng_write = direction_generators(seed)
         self.reading = FrameCorruptor(read, rng_read, skip_frames)
         self.writing = FrameCorruptor(write, rng_write, skip_frames)
 
