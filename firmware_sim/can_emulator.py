@@ -19,7 +19,7 @@ from __future__ import annotations
 import time
 
 from protocol.can import BOARD, can_budget
-from rover_hil.transport import TransportError, TransportTimeout
+from rover_hil.transport import TransportTimeout
 from rover_hil.transport.can_bus import CanTransport
 
 from .board import Board
@@ -137,4 +137,4 @@ def open_board_bus(settings, log_path=None) -> tuple[CanTransport, dict]:
     return transport, reach
 
 
-__all__ = ["CanEmulator", "TransportError", "open_board_bus"]
+__all__ = ["CanEmulator", "open_board_bus"]
