@@ -277,6 +277,17 @@ def _can_section() -> list[str]:
         "are the evidence that it is there.",
         "- Lockstep works unchanged: each complete SET_DUTY is answered by one TELEMETRY.",
         "",
+        "### Cycle times",
+        "",
+        "- SET_DUTY (5 frames): once per control period, from the host; 10 ms by default "
+        "(the DBC's cycle time), and at least once per watchdog timeout (0.25 s by default), "
+        "else the board stops the wheels.",
+        "- TELEMETRY (13 frames): with `telemetry_rate_hz` = 0 one per SET_DUTY, right after "
+        "it; otherwise periodic at that rate (the emulated boards power up at 50 Hz in "
+        "realtime), limited to what the bus carries (the budget below).",
+        "- FAULT: once, when a fault latches. ACK / NACK: in answer to a request. CONFIGURE and "
+        "IDENTIFY: when a host connects. HEARTBEAT: on the host's request.",
+        "",
         f"### {CAN_FRAMES_TITLE}",
         "",
         f"Identifiers for board node {node}; for node N add N − {node}. Signals as `byte "
