@@ -39,9 +39,16 @@ from dataclasses import asdict, dataclass
 from cobs import cobs
 
 from protocol import (
+    CURRENT_FIELDS,
+    DRIVER_STATUS_FIELDS,
+    DUTY_FIELDS,
+    ENCODER_COUNT_FIELDS,
     MAX_STUFFED_LEN,
     MESSAGES,
+    OMEGA_FIELDS,
     PROTOCOL_VERSION,
+    STEER_ANGLE_FIELDS,
+    STEER_SETPOINT_FIELDS,
     DriverStatus,
     ErrorCode,
     ExternalVelocityFlags,
@@ -50,7 +57,6 @@ from protocol import (
     WheelMask,
     decode,
     link_budget,
-    wheel_field_names,
 )
 from protocol.wire_format import SERIAL
 
@@ -71,13 +77,6 @@ _NACK_FOR = {
 _FROM_BOARD_ONLY = frozenset(("IDENTIFY_RESPONSE", "TELEMETRY", "FAULT"))
 
 
-_ENCODER = wheel_field_names("encoder_count_{wheel}")
-_OMEGA = wheel_field_names("omega_{wheel}_rad_s")
-_STEER = wheel_field_names("steer_angle_{wheel}_rad")
-_STATUS = wheel_field_names("driver_status_{wheel}")
-_CURRENT = wheel_field_names("current_{wheel}_a")
-_DUTY = wheel_field_names("duty_{wheel}")
-_SETPOINT = wheel_field_names("steer_setpoint_{wheel}_rad")
 _AXES = ("x", "y", "z")
 _ACCEL = tuple(f"accel_{a}_m_s2" for a in _AXES)
 _GYRO = tuple(f"gyro_{a}_rad_s" for a in _AXES)
@@ -88,12 +87,12 @@ def _range(name: str) -> tuple[float, float]:
 
 
 # The firmware clamps to what the wire can carry (the codec rejects anything beyond).
-_OMEGA_RANGE = _range(_OMEGA[0])
-_ANGLE_RANGE = _range(_STEER[0])
+_OMEGA_RANGE = _range(OMEGA_FIELDS[0])
+_ANGLE_RANGE = _range(STEER_ANGLE_FIELDS[0])
 _ACCEL_RANGE = _range(_ACCEL[0])
 _GYRO_RANGE = _range(_GYRO[0])
 _INCLINE_RANGE = _range("incline_pitch_rad")
-_CURRENT_RANGE = _range(_CURRENT[0])
+_CURRENT_RANGE = _range(CURRENT_FIELDS[0])
 _VELOCITY_RANGE = _range("external_velocity_m_s")
 
 
@@ -296,8 +295,8 @@ class Board:
         if not self.lockstep:
             self._sync(now)  # the previous duties held until this very moment
         limit = self.config.steering_limit_rad
-        self.output.set_target([fields[name] for name in _DUTY])
-        self.steer_setpoint = [min(limit, max(-limit, fields[name])) for name in _SETPOINT]
+        self.output.set_target([fields[name] for name in DUTY_FIELDS])
+        self.steer_setpoint = [min(limit, max(-limit, fields[name])) for name in STEER_SETPOINT_FIELDS]
         self.last_cycle = fields["cycle"]
         if self.lockstep:
             self._advance(self.steps_per_period)
@@ -384,16 +383,16 @@ class Board:
         base = int(DriverStatus.WATCHDOG) if self.watchdog.latched else int(DriverStatus.ENABLED)
         limited = int(DriverStatus.CURRENT_LIMITED)
         fields: dict[str, float | int] = {"cycle": self.last_cycle, "time_s": wire_time(m["time_s"])}
-        fields.update(zip(_ENCODER, map(wrap_i32, m["encoder_count"]), strict=True))
-        fields.update(zip(_OMEGA, _clipped(m["omega_rad_s"], _OMEGA_RANGE), strict=True))
-        fields.update(zip(_STEER, _clipped(m["steer_rad"], _ANGLE_RANGE), strict=True))
+        fields.update(zip(ENCODER_COUNT_FIELDS, map(wrap_i32, m["encoder_count"]), strict=True))
+        fields.update(zip(OMEGA_FIELDS, _clipped(m["omega_rad_s"], _OMEGA_RANGE), strict=True))
+        fields.update(zip(STEER_ANGLE_FIELDS, _clipped(m["steer_rad"], _ANGLE_RANGE), strict=True))
         fields.update(zip(_ACCEL, _clipped(m["accel_m_s2"], _ACCEL_RANGE), strict=True))
         fields.update(zip(_GYRO, _clipped(m["gyro_rad_s"], _GYRO_RANGE), strict=True))
         fields["incline_pitch_rad"], fields["incline_roll_rad"] = _clipped(m["incline_rad"],
                                                                            _INCLINE_RANGE)
-        fields.update(zip(_STATUS, (base | limited if flag else base
+        fields.update(zip(DRIVER_STATUS_FIELDS, (base | limited if flag else base
                                     for flag in sample.current_limited), strict=True))
-        fields.update(zip(_CURRENT, _clipped(m["current_A"], _CURRENT_RANGE), strict=True))
+        fields.update(zip(CURRENT_FIELDS, _clipped(m["current_A"], _CURRENT_RANGE), strict=True))
         fields["external_velocity_m_s"] = _clipped((m["velocity_m_s"],), _VELOCITY_RANGE)[0]
         fields["external_velocity_flags"] = _EXTERNAL_VELOCITY_FLAGS
         return fields

@@ -33,8 +33,15 @@ from .framing import (
     SEQ_MODULUS,
 )
 from .messages import (
+    CURRENT_FIELDS,
+    DRIVER_STATUS_FIELDS,
+    DUTY_FIELDS,
+    ENCODER_COUNT_FIELDS,
     MESSAGES,
     MESSAGES_BY_ID,
+    OMEGA_FIELDS,
+    STEER_ANGLE_FIELDS,
+    STEER_SETPOINT_FIELDS,
     WHEELS,
     DriverStatus,
     ErrorCode,
@@ -48,6 +55,13 @@ from .messages import (
 
 __all__ = [
     "COUNTERS",
+    "CURRENT_FIELDS",
+    "DRIVER_STATUS_FIELDS",
+    "DUTY_FIELDS",
+    "ENCODER_COUNT_FIELDS",
+    "OMEGA_FIELDS",
+    "STEER_ANGLE_FIELDS",
+    "STEER_SETPOINT_FIELDS",
     "CanBudget",
     "CanDecoder",
     "can_budget",

@@ -252,8 +252,19 @@ def wheel_field_names(template: str) -> tuple[str, ...]:
     return tuple(template.format(wheel=wheel) for wheel in WHEELS)
 
 
+# Per-wheel field names, in `WHEELS` order: the table below declares its fields with them,
+# and the boards and the host station read and write the fields by them.
+DUTY_FIELDS = wheel_field_names("duty_{wheel}")
+STEER_SETPOINT_FIELDS = wheel_field_names("steer_setpoint_{wheel}_rad")
+ENCODER_COUNT_FIELDS = wheel_field_names("encoder_count_{wheel}")
+OMEGA_FIELDS = wheel_field_names("omega_{wheel}_rad_s")
+STEER_ANGLE_FIELDS = wheel_field_names("steer_angle_{wheel}_rad")
+DRIVER_STATUS_FIELDS = wheel_field_names("driver_status_{wheel}")
+CURRENT_FIELDS = wheel_field_names("current_{wheel}_a")
+
+
 def _per_wheel(
-    template: str,
+    names: tuple[str, ...],
     wire: str,
     description: str,
     scale: Fraction | None = None,
@@ -264,7 +275,7 @@ def _per_wheel(
 ) -> tuple[Field, ...]:
     return tuple(
         Field(name, wire, f"{description} ({wheel.upper()})", scale, unit, minimum, maximum, values)
-        for name, wheel in zip(wheel_field_names(template), WHEELS, strict=True)
+        for name, wheel in zip(names, WHEELS, strict=True)
     )
 
 
@@ -352,7 +363,7 @@ MESSAGE_LIST: tuple[Message, ...] = (
         (
             Field("cycle", "u32", _CYCLE_DOC),
             *_per_wheel(
-                "duty_{wheel}",
+                DUTY_FIELDS,
                 "i16",
                 "PWM duty, sign = direction",
                 scale=DUTY_SCALE,
@@ -361,7 +372,7 @@ MESSAGE_LIST: tuple[Message, ...] = (
                 maximum=1.0,
             ),
             *_per_wheel(
-                "steer_setpoint_{wheel}_rad",
+                STEER_SETPOINT_FIELDS,
                 "i16",
                 "steering angle set-point",
                 scale=ANGLE_SCALE,
@@ -383,16 +394,16 @@ MESSAGE_LIST: tuple[Message, ...] = (
                 TIME_SCALE,
                 "s",
             ),
-            *_per_wheel("encoder_count_{wheel}", "i32", "wheel encoder count, wraps"),
+            *_per_wheel(ENCODER_COUNT_FIELDS, "i32", "wheel encoder count, wraps"),
             *_per_wheel(
-                "omega_{wheel}_rad_s",
+                OMEGA_FIELDS,
                 "i32",
                 "wheel angular velocity",
                 scale=OMEGA_SCALE,
                 unit="rad/s",
             ),
             *_per_wheel(
-                "steer_angle_{wheel}_rad",
+                STEER_ANGLE_FIELDS,
                 "i16",
                 "steering potentiometer angle",
                 scale=ANGLE_SCALE,
@@ -411,13 +422,13 @@ MESSAGE_LIST: tuple[Message, ...] = (
             Field("incline_pitch_rad", "i16", "inclinometer pitch", ANGLE_SCALE, "rad"),
             Field("incline_roll_rad", "i16", "inclinometer roll", ANGLE_SCALE, "rad"),
             *_per_wheel(
-                "driver_status_{wheel}",
+                DRIVER_STATUS_FIELDS,
                 "u8",
                 "motor-driver status bits",
                 values=DriverStatus,
             ),
             *_per_wheel(
-                "current_{wheel}_a",
+                CURRENT_FIELDS,
                 "i16",
                 "motor current",
                 scale=CURRENT_SCALE,

@@ -42,10 +42,16 @@ from .generated import generated_file_main
 from .messages import (
     BOARD_TO_HOST,
     BOTH_WAYS,
+    CURRENT_FIELDS,
+    DRIVER_STATUS_FIELDS,
+    DUTY_FIELDS,
+    ENCODER_COUNT_FIELDS,
     HOST_TO_BOARD,
     MESSAGE_LIST,
     MESSAGES,
-    WHEELS,
+    OMEGA_FIELDS,
+    STEER_ANGLE_FIELDS,
+    STEER_SETPOINT_FIELDS,
     DriverStatus,
     ErrorCode,
     Field,
@@ -56,8 +62,8 @@ CAN_BOARD_NODE = DEFAULT_BOARD_NODE
 SENDERS = {HOST_TO_BOARD: (HOST,), BOARD_TO_HOST: (BOARD,), BOTH_WAYS: (HOST, BOARD)}
 
 
-def _wheels(template: str, values: tuple[float | int, ...]) -> dict[str, float | int]:
-    return {template.format(wheel=w): v for w, v in zip(WHEELS, values, strict=True)}
+def _wheels(names: tuple[str, ...], values: tuple[float | int, ...]) -> dict[str, float | int]:
+    return dict(zip(names, values, strict=True))
 
 
 # Plausible values for the paper's rover: 0.09 m wheels turning at ~1 rad/s while the body
@@ -81,15 +87,15 @@ TYPICAL: dict[str, dict[str, float | int]] = {
     },
     "SET_DUTY": {
         "cycle": 1000,
-        **_wheels("duty_{wheel}", (0.45, -0.45, 0.5, -0.5)),
-        **_wheels("steer_setpoint_{wheel}_rad", (0.1, 0.1, -0.1, -0.1)),
+        **_wheels(DUTY_FIELDS, (0.45, -0.45, 0.5, -0.5)),
+        **_wheels(STEER_SETPOINT_FIELDS, (0.1, 0.1, -0.1, -0.1)),
     },
     "TELEMETRY": {
         "cycle": 1000,
         "time_s": 10.00125,
-        **_wheels("encoder_count_{wheel}", (20480, -20470, 20510, -20495)),
-        **_wheels("omega_{wheel}_rad_s", (1.0012, -0.9987, 1.0135, -1.0021)),
-        **_wheels("steer_angle_{wheel}_rad", (0.0998, 0.1003, -0.0995, -0.1001)),
+        **_wheels(ENCODER_COUNT_FIELDS, (20480, -20470, 20510, -20495)),
+        **_wheels(OMEGA_FIELDS, (1.0012, -0.9987, 1.0135, -1.0021)),
+        **_wheels(STEER_ANGLE_FIELDS, (0.0998, 0.1003, -0.0995, -0.1001)),
         "accel_x_m_s2": -1.702,
         "accel_y_m_s2": 0.05,
         "accel_z_m_s2": 9.66,
@@ -99,7 +105,7 @@ TYPICAL: dict[str, dict[str, float | int]] = {
         "incline_pitch_rad": 0.1745,
         "incline_roll_rad": -0.0087,
         **_wheels(
-            "driver_status_{wheel}",
+            DRIVER_STATUS_FIELDS,
             (
                 DriverStatus.ENABLED,
                 DriverStatus.ENABLED,
@@ -107,7 +113,7 @@ TYPICAL: dict[str, dict[str, float | int]] = {
                 DriverStatus.ENABLED,
             ),
         ),
-        **_wheels("current_{wheel}_a", (1.25, -1.231, 1.874, -1.302)),
+        **_wheels(CURRENT_FIELDS, (1.25, -1.231, 1.874, -1.302)),
         "external_velocity_m_s": 0.0603,
         "external_velocity_flags": 0x01,
     },

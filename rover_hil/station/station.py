@@ -32,11 +32,17 @@ from dataclasses import dataclass
 import numpy as np
 
 from protocol import (
+    CURRENT_FIELDS,
+    DRIVER_STATUS_FIELDS,
+    DUTY_FIELDS,
+    ENCODER_COUNT_FIELDS,
+    OMEGA_FIELDS,
     PROTOCOL_VERSION,
+    STEER_ANGLE_FIELDS,
+    STEER_SETPOINT_FIELDS,
     ErrorCode,
     ExternalVelocityFlags,
     FaultFlags,
-    wheel_field_names,
 )
 
 from ..control import Controller, Observation
@@ -54,13 +60,6 @@ class StationError(Exception):
     """A run that cannot start or go on; one sentence for the user."""
 
 
-_OMEGA = wheel_field_names("omega_{wheel}_rad_s")
-_ENCODER = wheel_field_names("encoder_count_{wheel}")
-_STEER = wheel_field_names("steer_angle_{wheel}_rad")
-_CURRENT = wheel_field_names("current_{wheel}_a")
-_STATUS = wheel_field_names("driver_status_{wheel}")
-_DUTY = wheel_field_names("duty_{wheel}")
-_SETPOINT = wheel_field_names("steer_setpoint_{wheel}_rad")
 
 
 def observation_from(fields: dict, time_s: float) -> Observation:
@@ -70,15 +69,15 @@ def observation_from(fields: dict, time_s: float) -> Observation:
     return Observation(
         time_s=time_s,
         cycle=f["cycle"],
-        omega_rad_s=np.array([f[n] for n in _OMEGA]),
-        encoder_count=np.array([f[n] for n in _ENCODER], dtype=np.int64),
-        steer_rad=np.array([f[n] for n in _STEER]),
+        omega_rad_s=np.array([f[n] for n in OMEGA_FIELDS]),
+        encoder_count=np.array([f[n] for n in ENCODER_COUNT_FIELDS], dtype=np.int64),
+        steer_rad=np.array([f[n] for n in STEER_ANGLE_FIELDS]),
         accel_m_s2=np.array((f["accel_x_m_s2"], f["accel_y_m_s2"], f["accel_z_m_s2"])),
         gyro_rad_s=np.array((f["gyro_x_rad_s"], f["gyro_y_rad_s"], f["gyro_z_rad_s"])),
         incline_pitch_rad=f["incline_pitch_rad"],
         incline_roll_rad=f["incline_roll_rad"],
-        current_A=np.array([f[n] for n in _CURRENT]),
-        driver_status=np.array([f[n] for n in _STATUS], dtype=np.int64),
+        current_A=np.array([f[n] for n in CURRENT_FIELDS]),
+        driver_status=np.array([f[n] for n in DRIVER_STATUS_FIELDS], dtype=np.int64),
         external_velocity_m_s=f["external_velocity_m_s"] if valid else None,
     )
 
@@ -169,8 +168,8 @@ class Station:
     def _set_duty(self, duties, diagnostics=None) -> None:
         self.cycle = (self.cycle + 1) & 0xFFFFFFFF
         fields = {"cycle": self.cycle}
-        fields.update(zip(_DUTY, duties, strict=True))
-        fields.update(zip(_SETPOINT, self._steering, strict=True))
+        fields.update(zip(DUTY_FIELDS, duties, strict=True))
+        fields.update(zip(STEER_SETPOINT_FIELDS, self._steering, strict=True))
         self._send("SET_DUTY", fields, diagnostics)
 
     # ---- start-up ------------------------------------------------------------------------
