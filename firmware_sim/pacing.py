@@ -18,6 +18,7 @@ import math
 from collections import deque
 
 from protocol.budget import UART_8N1_BITS_PER_BYTE
+from protocol.can import FRAME_BITS
 
 
 class TxPacer:
@@ -121,10 +122,7 @@ class CanBusPacer:
     """
 
     def __init__(self, bitrate: int, capacity_frames: int = 256):
-        from protocol.can import frame_bits
-
         self._bit_time_s = 1.0 / bitrate
-        self._bits = [frame_bits(dlc) for dlc in range(9)]
         self.capacity_frames = capacity_frames
         self._bus_free_at = -math.inf
         self._tx: deque[tuple[float, tuple[int, bytes]]] = deque()
@@ -133,7 +131,7 @@ class CanBusPacer:
 
     def _occupy(self, dlc: int, now: float) -> float:
         start = max(now, self._bus_free_at)
-        self._bus_free_at = start + self._bits[min(dlc, 8)] * self._bit_time_s
+        self._bus_free_at = start + FRAME_BITS[min(dlc, 8)] * self._bit_time_s
         return self._bus_free_at
 
     @property

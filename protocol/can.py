@@ -352,6 +352,11 @@ def frame_bits(dlc: int, worst_case_stuffing: bool = False) -> int:
     return bits + (33 + 8 * dlc) // 4 if worst_case_stuffing else bits
 
 
+# By DLC 0 … 8, for the per-frame accounting in hot loops.
+FRAME_BITS: tuple[int, ...] = tuple(frame_bits(dlc) for dlc in range(CAN_MAX_DLC + 1))
+FRAME_BITS_WORST: tuple[int, ...] = tuple(frame_bits(dlc, True) for dlc in range(CAN_MAX_DLC + 1))
+
+
 def message_bits(name: str, sender: str, worst_case_stuffing: bool = False) -> int:
     return sum(frame_bits(s.dlc, worst_case_stuffing) for s in message_segments(name, sender))
 
@@ -385,6 +390,8 @@ __all__ = [
     "CAN_COUNTERS",
     "DEFAULT_BITRATE",
     "DEFAULT_BOARD_NODE",
+    "FRAME_BITS",
+    "FRAME_BITS_WORST",
     "HOST",
     "HOST_NODE",
     "MAX_BOARD_NODE",

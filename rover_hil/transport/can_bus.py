@@ -23,7 +23,7 @@ import time
 
 import can
 
-from protocol.can import DEFAULT_BITRATE, DEFAULT_BOARD_NODE, HOST, frame_bits
+from protocol.can import DEFAULT_BITRATE, DEFAULT_BOARD_NODE, FRAME_BITS, FRAME_BITS_WORST, HOST
 from protocol.wire_format import CanFormat
 
 from .base import Transport, TransportError, TransportTimeout
@@ -137,9 +137,8 @@ class CanTransport(Transport):
         for message in frames:
             self.frames_rx += 1
             dlc = min(len(message.data), 8)
-            self.bits_rx += frame_bits(dlc)
-            self.bits_rx_worst += frame_bits(dlc, True)
-        for message in frames:
+            self.bits_rx += FRAME_BITS[dlc]
+            self.bits_rx_worst += FRAME_BITS_WORST[dlc]
             # python-can's socketcan marks every frame sent from this machine as not received
             # (MSG_DONTROUTE), and on vcan that is all of them; what reaches here was received.
             message.is_rx = True
@@ -165,8 +164,8 @@ class CanTransport(Transport):
             except (can.CanError, OSError) as exc:
                 raise TransportError(f"CAN {self.name}: {exc}") from None
             self.frames_tx += 1
-            self.bits_tx += frame_bits(len(data))
-            self.bits_tx_worst += frame_bits(len(data), True)
+            self.bits_tx += FRAME_BITS[len(data)]
+            self.bits_tx_worst += FRAME_BITS_WORST[len(data)]
             if logger is not None:
                 logger.on_message_received(message)
 
