@@ -11,7 +11,7 @@ import json
 
 import click
 
-from rover_hil.cli.can_options import CanSettings, can_bus_options, can_settings_from
+from rover_hil.cli.can_options import can_bus_options, can_settings_from
 
 from .config import BoardConfig
 from .emulator import EmulatorError, ServeOptions, serve
@@ -74,7 +74,7 @@ def emulate(link, use_pty, port, baud, pace, lockstep, terrain, scenario, suspen
     if link == "can" and (use_pty or port):
         raise click.UsageError("--pty and --port are for --link serial; a CAN bus is "
                                "--can-interface/--can-channel")
-    if link == "serial" and can_settings != CanSettings(options={}):
+    if link == "serial" and can_settings.any_given:
         raise click.UsageError("the --can-* options need --link can")
     if scenario is not None:
         terrain = scenario

@@ -236,22 +236,20 @@ def serve(config: BoardConfig, options: ServeOptions, announce=print) -> dict:
             emulator = CanEmulator(transport, config, plant, bitrate=transport.bitrate,
                                    paced=paced)
             port = reach["port"]
-            where = (f"CAN node {reach['can_node']} via {reach['can_interface']} on "
-                     f"{reach['can_channel']}, {transport.bitrate} bit/s, "
-                     f"{'paced' if paced else 'unpaced'}")
+            where = f"CAN node {reach['can_node']} via {reach['can_interface']} on {reach['can_channel']}"
+            rate = f"{transport.bitrate} bit/s"
         else:
             emulator = Emulator(transport, config, plant, baud=options.baud, paced=paced)
             port = transport.slave_path if isinstance(transport, PtyTransport) else options.port
-            where = f"{port} ({options.baud} baud, {'paced' if paced else 'unpaced'}"
+            where, rate = port, f"{options.baud} baud"
         info = {"port": port, "link": options.link, "pid": os.getpid(), "plant_pid": plant.pid,
                 "baud": options.baud, "paced": paced, "time_mode": config.time_mode,
                 "seed": config.seed, "terrain": options.terrain, "truth_log": options.truth_log,
                 "model": options.model, "wheel_model": model_line, **reach}
         if options.ready_file:
             _write_json_atomically(options.ready_file, info)
-        if options.link == "can":
-            where = f"{where} ({config.time_mode}"
-        announce(f"rover-hil boards listening on {where}, terrain {options.terrain}, "
+        announce(f"rover-hil boards listening on {where} ({config.time_mode}, {rate}, "
+                 f"{'paced' if paced else 'unpaced'}, terrain {options.terrain}, "
                  f"seed {config.seed}; plant pid {plant.pid}, {model_line})")
         phase = "running"
         emulator.run()

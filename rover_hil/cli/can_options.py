@@ -26,6 +26,11 @@ class CanSettings:
     log: str | None = None
 
     @property
+    def any_given(self) -> bool:
+        """Whether the command line said anything about CAN at all."""
+        return self != CanSettings()
+
+    @property
     def given(self) -> bool:
         return (self.interface is not None or self.channel is not None
                 or self.config_file is not None)

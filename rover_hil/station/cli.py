@@ -303,7 +303,7 @@ def drive(link, port, ready_file, ready_timeout, baud, controller, controller_op
     elif link == "can":
         spec = LinkSpec("can", can=can_settings)
     else:
-        if can_settings != CanSettings(options={}):
+        if can_settings.any_given:
             raise click.UsageError("the --can-* options need --link can")
         spec = LinkSpec("serial", port, baud or 115_200)
     config = _station_config(telemetry_rate_hz=telemetry_rate, watchdog_timeout_s=watchdog,
