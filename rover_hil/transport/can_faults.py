@@ -123,6 +123,13 @@ class CanFaultTransport(TransportWrapper):
         self.reading = FrameFaulter(read, rng_read, skip_frames)
         self.writing = FrameFaulter(write, rng_write, skip_frames)
 
+    def set_faults(self, *, read: CanFaults | None = None, write: CanFaults | None = None) -> None:
+        """Change what is injected from now on (``CanFaults()`` switches a direction off)."""
+        if read is not None:
+            self.reading.faults = read
+        if write is not None:
+            self.writing.faults = write
+
     def read(self, max_bytes: int, timeout_s: float) -> list:
         frames = self.inner.read(max_bytes, timeout_s)
         return self.reading.process(frames) if frames else self.reading.release()

@@ -147,3 +147,18 @@ def run_drive(*args: str, timeout_s: float = 120.0, env=None) -> subprocess.Comp
 def read_log(path: Path) -> list[dict[str, str]]:
     with open(path, newline="") as stream:
         return list(csv.DictReader(stream))
+
+
+def clean_identify_exchange(transport, recorder, seq: int, timeout_s: float = 30.0) -> None:
+    """One more IDENTIFY exchange once the injected faults are off, so that a frame lost at
+    the very end of a run shows as a sequence gap too. Waits for the second response."""
+    wire_format = transport.wire_format
+    if wire_format.idle is not None:  # flush the board's receiver of a half-received frame
+        transport.write(wire_format.idle)
+        recorder.sent_idle(len(wire_format.idle))
+    wire = wire_format.encode("IDENTIFY_REQUEST", {}, seq)
+    transport.write(wire)
+    recorder.sent(wire)
+    deadline = time.monotonic() + timeout_s
+    while recorder.rx_by_type.get("IDENTIFY_RESPONSE", 0) < 2 and time.monotonic() < deadline:
+        recorder.receive(transport.read(4096, 0.5))

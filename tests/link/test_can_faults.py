@@ -4,14 +4,14 @@ and the link recovers."""
 
 from __future__ import annotations
 
-import time
-
 import pytest
 
 from rover_hil.control import SpeedController
 from rover_hil.station import Recorder, Station, StationConfig
 from rover_hil.transport.can_bus import CanTransport, resolve_can_config
 from rover_hil.transport.can_faults import CanFaults, CanFaultTransport
+
+from .conftest import clean_identify_exchange
 
 FAULTS = CanFaults(drop=0.005, truncate=0.005, duplicate=0.02, swap=0.005)
 
@@ -29,13 +29,8 @@ def test_lost_repeated_swapped_and_short_frames_are_counted_and_the_link_recover
     station.connect()
     run = station.run(2.0)
     # Faults off, then one more exchange: a message lost at the very end shows as a gap too.
-    faulty.reading.faults = faulty.writing.faults = CanFaults()
-    wire = faulty.wire_format.encode("IDENTIFY_REQUEST", {}, station.seq)
-    faulty.write(wire)
-    recorder.sent(wire)
-    deadline = time.monotonic() + 30
-    while recorder.rx_by_type.get("IDENTIFY_RESPONSE", 0) < 2 and time.monotonic() < deadline:
-        recorder.receive(faulty.read(256, 0.5))
+    faulty.set_faults(read=CanFaults(), write=CanFaults())
+    clean_identify_exchange(faulty, recorder, station.seq)
     recorder.close()
     summary = recorder.summary()
     faulty.close()

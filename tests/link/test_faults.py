@@ -2,17 +2,14 @@
 
 from __future__ import annotations
 
-import time
-
 import pytest
 
-from protocol import encode
 from rover_hil.control import SpeedController
 from rover_hil.station import Recorder, Station, StationConfig
 from rover_hil.station.recorder import ERROR_COUNTERS
 from rover_hil.transport import CorruptingTransport, Corruption, SerialTransport
 
-from .conftest import read_log
+from .conftest import clean_identify_exchange, read_log
 
 
 @pytest.mark.parametrize("seed", [1, 2])
@@ -34,11 +31,7 @@ def test_garbage_truncated_frames_bad_crcs_and_oversize_frames_are_counted_and_s
         run = station.run(3.0)
         # Noise off, then one more exchange: a frame lost at the very end shows as a gap too.
         noisy.set_corruption(read=Corruption(), write=Corruption())
-        noisy.write(b"\x00" + encode("IDENTIFY_REQUEST", {}, station.seq))
-        recorder.sent(encode("IDENTIFY_REQUEST", {}, station.seq))
-        deadline = time.monotonic() + 30
-        while recorder.rx_by_type.get("IDENTIFY_RESPONSE", 0) < 2 and time.monotonic() < deadline:
-            recorder.receive(noisy.read(4096, 0.5))
+        clean_identify_exchange(noisy, recorder, station.seq)
         recorder.close()
         summary = recorder.summary()
         noisy.close()
