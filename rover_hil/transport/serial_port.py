@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import contextlib
 import errno
+import os
 import select
 
 import serial
@@ -70,6 +71,11 @@ class SerialTransport(Transport):
             self._fileno: int | None = self._port.fileno()
         except (AttributeError, NotImplementedError, OSError, serial.SerialException):
             self._fileno = None  # e.g. rfc2217:// and loop://: wait through pyserial's timeout
+        # A device path opens as pyserial's own class. Its descriptor is read and written
+        # directly, one system call each, where pyserial's read and write wrap the same
+        # calls in more selects, ioctls and timeout bookkeeping: this is the control
+        # loop's hot path. URL handlers (spy:// must see every byte) keep pyserial's methods.
+        self._fd = self._fileno if type(self._port) is serial.Serial else None
 
     def _set_timeout(self, timeout_s: float) -> None:
         # pyserial reconfigures the port on every timeout change: only change it when needed.
@@ -78,6 +84,8 @@ class SerialTransport(Transport):
             self._timeout = timeout_s
 
     def read(self, max_bytes: int, timeout_s: float) -> bytes:
+        if self._fd is not None:
+            return self._read_descriptor(self._fd, max_bytes, timeout_s)
         port = self._port
         try:
             waiting = port.in_waiting
@@ -99,13 +107,40 @@ class SerialTransport(Transport):
         except (serial.SerialException, OSError) as exc:
             raise self._lost(exc) from None
 
+    def _read_descriptor(self, fd: int, max_bytes: int, timeout_s: float) -> bytes:
+        try:
+            ready, _, _ = select.select([fd], [], [], max(timeout_s, 0.0))
+            if not ready:
+                return b""
+            data = os.read(fd, max_bytes)
+        except BlockingIOError:
+            return b""
+        except OSError as exc:
+            raise self._lost(exc) from None
+        if not data:  # readable yet empty: how a vanished device looks (pyserial says the same)
+            raise self._gone()
+        return data
+
+    def _gone(self) -> TransportError:
+        return TransportError(f"{self.name} went away: the device was disconnected or the "
+                              "program serving it stopped")
+
     def _lost(self, exc: Exception) -> TransportError:
         if "returned no data" in str(exc) or getattr(exc, "errno", None) == errno.EIO:
-            return TransportError(f"{self.name} went away: the device was disconnected or the "
-                                  "program serving it stopped")
+            return self._gone()
         return TransportError(f"lost {self.name}: {exc}")
 
     def write(self, data: bytes) -> None:
+        if self._fd is not None:
+            try:
+                written = os.write(self._fd, data)
+            except BlockingIOError:
+                written = 0
+            except OSError as exc:
+                raise self._lost(exc) from None
+            if written == len(data):
+                return
+            data = data[written:]  # the output buffer is full: pyserial waits, with its timeout
         try:
             self._port.write(data)
         except serial.SerialTimeoutException:

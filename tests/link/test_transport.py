@@ -10,6 +10,7 @@ from rover_hil.transport import (
     Corruption,
     PtyTransport,
     SerialTransport,
+    TransportError,
     TransportWrapper,
 )
 
@@ -27,6 +28,38 @@ def test_a_pty_carries_bytes_both_ways_and_drops_what_nobody_reads():
         for _ in range(200):
             device.write(bytes(1000))
         assert device.dropped_bytes > 0
+    finally:
+        device.close()
+
+
+def test_a_serial_device_reads_what_is_there_and_says_when_its_other_end_went_away():
+    device = PtyTransport(115_200)
+    with SerialTransport(device.slave_path) as host:
+        assert host.read(100, 0.01) == b""  # nothing yet: the timeout, not an error
+        device.write(b"a" * 300)
+        assert host.read(100, 1.0) == b"a" * 100  # at most what was asked for
+        assert host.read(4096, 1.0) == b"a" * 200
+        host.write(b"b" * 5000)  # more than one write call of the pty takes
+        got = b""
+        while len(got) < 5000:
+            got += device.read(4096, 1.0)
+        assert got == b"b" * 5000
+        device.close()
+        with pytest.raises(TransportError, match="went away"):
+            host.read(100, 1.0)
+
+
+def test_a_spy_url_still_sees_every_byte(tmp_path):
+    device = PtyTransport(115_200)
+    spy = tmp_path / "spy.txt"
+    try:
+        with SerialTransport(f"spy://{device.slave_path}?file={spy}") as host:
+            host.write(b"ping\x00")
+            assert device.read(100, 1.0) == b"ping\x00"
+            device.write(b"pong\x00")
+            assert host.read(100, 1.0) == b"pong\x00"
+        shown = spy.read_text()
+        assert "TX" in shown and "RX" in shown and "pong" in shown, shown
     finally:
         device.close()
 
