@@ -38,6 +38,8 @@ class CanEmulator:
         self.stop_requested = False
         self.write_drops = 0
         self.bitrate_mismatch_frames = 0
+        self.response_time_s = config.response_time_s
+        self._reply_at: float | None = None  # while a received frame is handled
         bus = transport.bus
         self._adapter = bus if isinstance(bus, SlcanAdapterBus) else None
         wire_format = transport.wire_format
@@ -56,7 +58,9 @@ class CanEmulator:
             self.bitrate_mismatch_frames += len(frames)
             return
         if self.pacer is not None:
-            self.pacer.push_tx(frames, time.monotonic())
+            # An answer is timed from its command's last frame, as on the serial link.
+            reply_at = self._reply_at
+            self.pacer.push_tx(frames, time.monotonic() if reply_at is None else reply_at)
         else:
             self._write(frames)
 
@@ -73,9 +77,10 @@ class CanEmulator:
             now = monotonic()
             board.poll(now)
             if pacer is not None:
-                due = pacer.due_rx(now)
-                if due:
-                    board.receive_can(decoder, due, now)
+                for arrived_at, message in pacer.due_rx(now):
+                    self._reply_at = arrived_at + self.response_time_s
+                    board.receive_can(decoder, (message,), arrived_at)
+                self._reply_at = None
                 due = pacer.due_tx(monotonic())
                 if due:
                     self._write(due)

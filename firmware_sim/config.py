@@ -74,6 +74,10 @@ class BoardConfig:
     duty_slew_rate_per_s: the duty moves towards its set-point by at most this much per
         second, updated every ``pwm_update_period_s`` (soft start for the gearboxes).
     steering_limit_rad: steering set-points are clamped to ±this.
+    response_time_s: on a paced link, the firmware's time from a command's last byte to
+        its answer's first. The answer leaves that long after the command is in, however
+        long the plant process took for it: real boards read their sensors without a
+        round trip to another process.
     """
 
     time_mode: str = "realtime"
@@ -87,6 +91,7 @@ class BoardConfig:
     board_id: int = 1
     firmware_version: tuple[int, int, int] = (0, 1, 0)
     seed: int = 0
+    response_time_s: float = 1e-4
     sensors: SensorConfig = field(default_factory=SensorConfig)
 
     def __post_init__(self):
@@ -111,3 +116,5 @@ class BoardConfig:
             raise ValueError("steering limit must lie in (0, π]")
         if self.seed < 0:
             raise ValueError("seed must not be negative")
+        if not 0.0 <= self.response_time_s <= 1.0:
+            raise ValueError(f"response time {self.response_time_s} s outside [0, 1]")

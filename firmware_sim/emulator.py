@@ -51,8 +51,9 @@ class _Shutdown(BaseException):
 
 class Emulator:
     def __init__(self, transport: Transport, config: BoardConfig, plant, *, baud: int,
-                 paced: bool):
+                 paced: bool, clock=time.monotonic):
         self.transport = transport
+        self._clock = clock  # the wall clock; a test steps its own
         self.baud = baud
         self.paced = paced
         self.tx = TxPacer(baud) if paced else None
@@ -63,8 +64,10 @@ class Emulator:
         self._next_line_check = 0.0
         self.baud_mismatch_bytes = 0
         self.write_drops = 0
+        self.response_time_s = config.response_time_s
+        self._reply_at: float | None = None  # while a received frame is handled
         limit = wire_telemetry_limit_hz(baud) if paced else None
-        self.board = Board(config, plant, self._send, time.monotonic(),
+        self.board = Board(config, plant, self._send, clock(),
                            max_telemetry_rate_hz=limit)
 
     @property
@@ -83,7 +86,10 @@ class Emulator:
             self.baud_mismatch_bytes += len(wire)
             wire = resample(wire, self.baud, self.host_baud)
         if self.tx is not None:
-            self.tx.push(wire, time.monotonic())
+            # An answer is timed from its command's arrival, a message of the boards' own
+            # (telemetry, fault) from now.
+            reply_at = self._reply_at
+            self.tx.push(wire, self._clock() if reply_at is None else reply_at)
         else:
             self._write(wire)
 
@@ -95,14 +101,15 @@ class Emulator:
 
     def run(self) -> None:
         board, tx, rx, transport = self.board, self.tx, self.rx, self.transport
-        monotonic = time.monotonic
+        monotonic = self._clock
         while not self.stop_requested:
             now = monotonic()
             board.poll(now)
             if rx is not None:
-                data = rx.due(now)
-                if data:
-                    board.receive(data, now)
+                for arrived_at, data in rx.due(now):
+                    self._reply_at = arrived_at + self.response_time_s
+                    board.receive(data, arrived_at)
+                self._reply_at = None
             if tx is not None:
                 data = tx.due(monotonic())
                 if data:

@@ -4,8 +4,8 @@ At ``baud`` with 8N1 framing a byte takes ``10 / baud`` seconds. `TxPacer` relea
 boards' outgoing bytes no earlier than the moment the last of them would have arrived
 over the wire (in chunks of ``chunk_bytes``, 64 by default: the bulk packets in which a
 USB–serial adapter delivers them); `RxPacer` hands incoming bytes to the firmware only
-once each frame would have been fully received. Times are absolute, so a late wake-up
-never slows the line down.
+once each frame would have been fully received, with that time, from which the firmware's
+answer is timed. Times are absolute, so a late wake-up never slows the line down.
 
 Both are bounded: a full `TxPacer` drops whole frames (counted: a firmware TX ring that
 overflows), and the emulator stops reading from the link while `RxPacer` holds
@@ -97,13 +97,16 @@ class RxPacer:
         self._wire_free_at = start + len(data) * tau
         self._held += len(data)
 
-    def due(self, now: float) -> bytes:
-        out = bytearray()
+    def due(self, now: float) -> list[tuple[float, bytes]]:
+        """The pieces received by ``now`` (each a frame, or a run without a delimiter),
+        with the time its last byte was in."""
+        out = []
         pieces = self._pieces
         while pieces and pieces[0][0] <= now:
-            out += pieces.popleft()[1]
-        self._held -= len(out)
-        return bytes(out)
+            piece = pieces.popleft()
+            self._held -= len(piece[1])
+            out.append(piece)
+        return out
 
     def next_deadline(self) -> float:
         return self._pieces[0][0] if self._pieces else math.inf
@@ -156,13 +159,14 @@ class CanBusPacer:
     def _due(queue: deque, now: float) -> list:
         out = []
         while queue and queue[0][0] <= now:
-            out.append(queue.popleft()[1])
+            out.append(queue.popleft())
         return out
 
     def due_tx(self, now: float) -> list:
-        return self._due(self._tx, now)
+        return [frame for _, frame in self._due(self._tx, now)]
 
     def due_rx(self, now: float) -> list:
+        """The host's frames whose last bit is in by ``now``, as (that time, message)."""
         return self._due(self._rx, now)
 
     def next_deadline(self) -> float:

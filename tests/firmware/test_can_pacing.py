@@ -29,7 +29,8 @@ def test_host_frames_and_board_frames_share_the_bus():
     pacer.push_rx(host, now=0.0)
     pacer.push_tx(((0x101, bytes(8)),), now=0.0)
     host_done = frame_bits(6) / BITRATE
-    assert pacer.due_rx(host_done) == host
+    ((arrived, message),) = pacer.due_rx(host_done)  # with the time its last bit was in
+    assert message is host[0] and arrived == pytest.approx(host_done)
     # The board's frame waited for the host's to leave the bus.
     assert pacer.due_tx(host_done) == []
     assert pacer.due_tx(host_done + frame_bits(8) / BITRATE) == [(0x101, bytes(8))]

@@ -129,10 +129,13 @@ def test_rx_pacer_hands_over_each_frame_when_its_last_byte_is_in():
     pacer = RxPacer(115_200)
     first, second = encode("IDENTIFY_REQUEST", {}, 1), encode("IDENTIFY_REQUEST", {}, 2)
     pacer.push(first + second, 0.0)
-    assert pacer.due(len(first) * BYTE_115200 * 0.999) == b""
-    assert pacer.due(len(first) * BYTE_115200 * 1.001) == first
+    assert pacer.due(len(first) * BYTE_115200 * 0.999) == []
+    ((arrived, data),) = pacer.due(len(first) * BYTE_115200 * 1.001)
+    assert data == first and arrived == pytest.approx(len(first) * BYTE_115200)
     assert pacer.next_deadline() == pytest.approx((len(first) + len(second)) * BYTE_115200)
-    assert pacer.due(1.0) == second and pacer.has_room
+    ((arrived, data),) = pacer.due(1.0)  # late: still with the time it was in
+    assert data == second and pacer.has_room
+    assert arrived == pytest.approx((len(first) + len(second)) * BYTE_115200)
 
 
 @settings(max_examples=60, deadline=None)
