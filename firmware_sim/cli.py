@@ -52,6 +52,11 @@ from .emulator import EmulatorError, ServeOptions, serve
                    "host's CONFIGURE sets it.")
 @click.option("--watchdog", type=click.FloatRange(min=0.0, max=65.535), default=0.25,
               show_default=True, help="Power-up watchdog timeout (s); CONFIGURE sets it.")
+@click.option("--response-time", type=click.FloatRange(min=0.0, max=1.0),
+              default=BoardConfig.response_time_s,
+              show_default=True,
+              help="Paced: the firmware's time (s) from a command's last byte to its answer's "
+                   "first, however long the plant process takes.")
 @click.option("--truth-log", type=click.Path(dir_okay=False), default=None,
               help="Write the plant's ground truth (CSV) here.")
 @click.option("--ready-file", type=click.Path(dir_okay=False), default=None,
@@ -65,7 +70,7 @@ from .emulator import EmulatorError, ServeOptions, serve
 @can_bus_options
 @click.option("--json", "as_json", is_flag=True, help="Print the exit statistics as JSON.")
 def emulate(link, use_pty, port, baud, pace, lockstep, terrain, scenario, suspension, seed,
-            control_period, telemetry_rate, watchdog, truth_log, ready_file, stats_file, model,
+            control_period, telemetry_rate, watchdog, response_time, truth_log, ready_file, stats_file, model,
             as_json, **can_kwargs):
     """Emulated rover boards and the plant behind them, until SIGINT or SIGTERM."""
     can_settings = can_settings_from(can_kwargs)
@@ -81,7 +86,8 @@ def emulate(link, use_pty, port, baud, pace, lockstep, terrain, scenario, suspen
     try:
         config = BoardConfig(time_mode="lockstep" if lockstep else "realtime",
                              control_period_s=control_period, telemetry_rate_hz=telemetry_rate,
-                             watchdog_timeout_s=watchdog, seed=seed)
+                             watchdog_timeout_s=watchdog, seed=seed,
+                             response_time_s=response_time)
     except ValueError as exc:
         raise click.UsageError(str(exc)) from None
     options = ServeOptions(port=port, baud=baud, pace=pace, terrain=terrain,
