@@ -33,16 +33,37 @@ class SpeedController(Controller):
         self.error = np.zeros(4)
 
     def update(self, observation: Observation, dt_s: float) -> np.ndarray:
-        self.error = self.target - observation.omega_rad_s
-        wanted = self.feedforward * self.target + self.kp * self.error + self.ki * self.integral
-        saturated = np.abs(wanted) >= self.duty_limit
-        winding_up = saturated & (np.sign(self.error) == np.sign(wanted))
-        self.integral = np.where(winding_up, self.integral, self.integral + self.error * dt_s)
-        wanted = np.clip(wanted, -self.duty_limit, self.duty_limit)
+        # Per wheel in Python floats: on four values numpy's per-call cost is most of the
+        # work, and this runs between a TELEMETRY's arrival and its SET_DUTY.
+        target, kp, ki, limit = self.target, self.kp, self.ki, self.duty_limit
+        base = self.feedforward * target
         step = self.rate_limit * dt_s
-        self.duty = np.clip(wanted, self.duty - step, self.duty + step)
+        errors, integrals, duties = [], [], []
+        for omega, integral, previous in zip(observation.omega_rad_s.tolist(),
+                                             self.integral.tolist(), self.duty.tolist(),
+                                             strict=True):
+            error = target - omega
+            wanted = base + kp * error + ki * integral
+            winding_up = abs(wanted) >= limit and _sign(error) == _sign(wanted)
+            if not winding_up:
+                integral = integral + error * dt_s
+            wanted = _clip(wanted, -limit, limit)
+            errors.append(error)
+            integrals.append(integral)
+            duties.append(_clip(wanted, previous - step, previous + step))
+        self.error, self.integral, self.duty = np.array(errors), np.array(integrals), np.array(duties)
         return self.duty.copy()
 
     def diagnostics(self) -> dict[str, float]:
         return {f"omega_error_{w}_rad_s": float(e) for w, e in zip(("fl", "fr", "rl", "rr"),
                                                                    self.error, strict=True)}
+
+
+def _sign(x: float) -> int:
+    return (x > 0.0) - (x < 0.0)
+
+
+def _clip(x: float, low: float, high: float) -> float:
+    """``np.clip`` on one float, with its choice at ties (which keeps the sign of a zero)."""
+    x = x if x > low else low
+    return x if x < high else high

@@ -26,6 +26,7 @@ lockstep runs with one seed give the same log.
 from __future__ import annotations
 
 import math
+import operator
 import time
 from dataclasses import dataclass
 
@@ -62,22 +63,34 @@ class StationError(Exception):
 
 
 
+_ACCEL_FIELDS = ("accel_x_m_s2", "accel_y_m_s2", "accel_z_m_s2")
+_GYRO_FIELDS = ("gyro_x_rad_s", "gyro_y_rad_s", "gyro_z_rad_s")
+# One array of floats and one of ints per frame, the vectors as slices of them: a few
+# numpy calls instead of one per vector, between a TELEMETRY's arrival and its SET_DUTY.
+_FLOAT_VALUES = operator.itemgetter(*OMEGA_FIELDS, *STEER_ANGLE_FIELDS, *_ACCEL_FIELDS,
+                                    *_GYRO_FIELDS, *CURRENT_FIELDS)
+_INT_VALUES = operator.itemgetter(*ENCODER_COUNT_FIELDS, *DRIVER_STATUS_FIELDS)
+_VELOCITY_VALID = int(ExternalVelocityFlags.VALID)  # an int: IntFlag arithmetic is slow
+
+
 def observation_from(fields: dict, time_s: float) -> Observation:
     """The host's view of one TELEMETRY frame (``time_s``: board time, unwrapped)."""
     f = fields
-    valid = f["external_velocity_flags"] & ExternalVelocityFlags.VALID
+    valid = f["external_velocity_flags"] & _VELOCITY_VALID
+    floats = np.array(_FLOAT_VALUES(f))
+    ints = np.array(_INT_VALUES(f), dtype=np.int64)
     return Observation(
         time_s=time_s,
         cycle=f["cycle"],
-        omega_rad_s=np.array([f[n] for n in OMEGA_FIELDS]),
-        encoder_count=np.array([f[n] for n in ENCODER_COUNT_FIELDS], dtype=np.int64),
-        steer_rad=np.array([f[n] for n in STEER_ANGLE_FIELDS]),
-        accel_m_s2=np.array((f["accel_x_m_s2"], f["accel_y_m_s2"], f["accel_z_m_s2"])),
-        gyro_rad_s=np.array((f["gyro_x_rad_s"], f["gyro_y_rad_s"], f["gyro_z_rad_s"])),
+        omega_rad_s=floats[0:4],
+        encoder_count=ints[0:4],
+        steer_rad=floats[4:8],
+        accel_m_s2=floats[8:11],
+        gyro_rad_s=floats[11:14],
         incline_pitch_rad=f["incline_pitch_rad"],
         incline_roll_rad=f["incline_roll_rad"],
-        current_A=np.array([f[n] for n in CURRENT_FIELDS]),
-        driver_status=np.array([f[n] for n in DRIVER_STATUS_FIELDS], dtype=np.int64),
+        current_A=floats[14:18],
+        driver_status=ints[4:8],
         external_velocity_m_s=f["external_velocity_m_s"] if valid else None,
     )
 
