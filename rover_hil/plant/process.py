@@ -127,7 +127,7 @@ class PlantServer:
         truth = rover.truth()
         self._pitch, self._roll = truth.pitch_rad, truth.roll_rad
         self._rates = (0.0, 0.0, 0.0)
-        self._last_truth = None
+        self._log_pending = False
         if truth_file is not None:
             truth_file.write(",".join(TRUTH_COLUMNS) + "\n")
             self._write_truth(truth)
@@ -150,27 +150,28 @@ class PlantServer:
         if n_steps:
             self.rover.advance(n_steps, self._duty, self._steer)
             self.steps += n_steps
-        truth = self.rover.truth()
+        sensed = self.rover.sensed()
         if n_steps:
             elapsed = n_steps * self.dt_s
-            pitch_rate = (truth.pitch_rad - self._pitch) / elapsed
-            roll_rate = (truth.roll_rad - self._roll) / elapsed
-            self._rates = body_rates(pitch_rate, roll_rate, truth.roll_rad)
-            self._pitch, self._roll = truth.pitch_rad, truth.roll_rad
-        self._last_truth = truth if n_steps else None
+            pitch_rate = (sensed.pitch_rad - self._pitch) / elapsed
+            roll_rate = (sensed.roll_rad - self._roll) / elapsed
+            self._rates = body_rates(pitch_rate, roll_rate, sensed.roll_rad)
+            self._pitch, self._roll = sensed.pitch_rad, sensed.roll_rad
+        # The truth row is built after the reply has gone (log_last_step).
+        self._log_pending = n_steps > 0
         limit = self.current_limit_A * (1 - 1e-9)
-        current = truth.current_A.tolist()
+        current = sensed.current_A
         return RESPONSE.pack(
-            truth.time_s, self.steps, *truth.wheel_angle_rad.tolist(), *truth.omega_rad_s.tolist(),
-            *truth.steering_rad.tolist(), *current, *(abs(c) >= limit for c in current),
-            *specific_force(truth.accel_m_s2, truth.pitch_rad, truth.roll_rad), *self._rates,
-            truth.pitch_rad, truth.roll_rad, truth.velocity_m_s)
+            sensed.time_s, self.steps, *sensed.wheel_angle_rad, *sensed.omega_rad_s,
+            *sensed.steering_rad, *current, *(abs(c) >= limit for c in current),
+            *specific_force(sensed.accel_m_s2, sensed.pitch_rad, sensed.roll_rad), *self._rates,
+            sensed.pitch_rad, sensed.roll_rad, sensed.velocity_m_s)
 
     def log_last_step(self) -> None:
         """Write the truth row of the last request, if it advanced the plant."""
-        if self.truth_file is not None and self._last_truth is not None:
-            self._write_truth(self._last_truth)
-            self._last_truth = None
+        if self.truth_file is not None and self._log_pending:
+            self._write_truth(self.rover.truth())
+        self._log_pending = False
 
     def _write_truth(self, truth) -> None:
         limited = (np.abs(truth.current_A) >= self.current_limit_A * (1 - 1e-9)).astype(int)

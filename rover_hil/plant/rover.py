@@ -32,6 +32,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
+from typing import NamedTuple
 
 import numpy as np
 from numba import njit
@@ -104,6 +105,22 @@ class RoverTruth:
         return self.sinkage_static_m + self.sinkage_kinetic_m
 
 
+class RoverSensed(NamedTuple):
+    """What sensors on the rover could measure after a step, in Python floats: the part of
+    `RoverTruth` the boards see, read without building the whole truth (the plant's reply
+    to each request is made of it)."""
+
+    time_s: float
+    velocity_m_s: float
+    accel_m_s2: float
+    pitch_rad: float
+    roll_rad: float
+    omega_rad_s: list[float]
+    wheel_angle_rad: list[float]
+    steering_rad: list[float]
+    current_A: list[float]
+
+
 # Packed parameter vector for the compiled step.
 _P_NAMES = (
     "mass", "wheelbase", "track", "cg_height", "rigid", "steer_tau",
@@ -126,6 +143,7 @@ _S_SIZE = 22
 _O_NAMES = ("accel", "pitch", "roll")
 _O_WHEEL = ("slip", "load", "dp", "soil_torque", "motor_torque", "current", "hs")
 _O_SIZE = 3 + 4 * len(_O_WHEEL)
+_O_CURRENT = 3 + 4 * _O_WHEEL.index("current")
 
 
 @njit(cache=True)
@@ -388,6 +406,12 @@ class Rover:
             sinkage_kinetic_m=s[_S_HK:_S_HK + 4].copy(),
             steering_rad=s[_S_STEER:_S_STEER + 4].copy(),
         )
+
+    def sensed(self) -> RoverSensed:
+        s, o = self.state.tolist(), self._out.tolist()
+        return RoverSensed(s[_S_T], s[_S_V], o[0], o[1], o[2], s[_S_OMEGA:_S_OMEGA + 4],
+                           s[_S_ANGLE:_S_ANGLE + 4], s[_S_STEER:_S_STEER + 4],
+                           o[_O_CURRENT:_O_CURRENT + 4])
 
     def static_loads(self, x_m: float, accel_m_s2: float = 0.0) -> np.ndarray:
         """Wheel loads with the rover placed at ``x_m`` (quasi-static), N."""
