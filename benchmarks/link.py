@@ -9,6 +9,9 @@
    scheduling stalls do not move). Target ≥ 0.9.
 2. Unpaced lockstep: control cycles per wall-clock second over a 12 s simulated run,
    truth log on, the host station in this process. Target ≥ 2000.
+   Both are also given as ratios of the machine's floor (`benchmarks/link_floor.py`: the
+   same three processes passing the same bytes with no work, run beside each repeat): a
+   ratio near 1 says the machine, not the harness, sets the figure.
 3. Start-up included: the wall time of a 12 s simulated run from launching the emulator
    (``python -m firmware_sim`` = ``rover-hil emulate``) to having reaped it, with the host
    as a ``python -m rover_hil.station`` (= ``rover-hil drive``) process: three processes
@@ -37,6 +40,8 @@ from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
+
+from link_floor import floor  # noqa: E402
 
 from protocol import link_budget  # noqa: E402
 from rover_hil.control import SpeedController  # noqa: E402
@@ -162,6 +167,7 @@ def main() -> None:
     parser.add_argument("--json", action="store_true")
     args = parser.parse_args()
     paced_s, run_s = (0.3, 0.5) if args.quick else (5.0, 12.0)
+    floor_s = 0.3 if args.quick else 3.0
     budget = link_budget(115_200)
     results: dict = {"link_budget_115200": budget.as_dict(), "python": platform.python_version(),
                      "cpus": os.cpu_count(), "repeat": args.repeat, "quick": args.quick}
@@ -171,15 +177,23 @@ def main() -> None:
         unpaced(folder, 0.1)
         wire = budget.lockstep_exchanges_per_s
         modes = ("lockstep",) if args.quick else ("lockstep", "realtime")
+        floors = []
+
+        def beside_floor(measure):
+            floors.append(floor(floor_s))
+            return measure()
+
         for mode in modes:
-            runs = [paced(folder, mode, paced_s) for _ in range(args.repeat)]
+            runs = [beside_floor(lambda mode=mode: paced(folder, mode, paced_s))
+                    for _ in range(args.repeat)]
             mean_rate = statistics.median(r[0] for r in runs)
             median_rate = statistics.median(r[1] for r in runs)
             results[f"paced_{mode}_exchanges_per_s"] = mean_rate
             results[f"paced_{mode}_fraction_of_wire"] = mean_rate / wire
             results[f"paced_{mode}_median_exchanges_per_s"] = median_rate
             results[f"paced_{mode}_median_fraction_of_wire"] = median_rate / wire
-        runs = [unpaced(folder, run_s) for _ in range(args.repeat)]
+        runs = [beside_floor(lambda: unpaced(folder, run_s)) for _ in range(args.repeat)]
+        results["floor"] = {name: statistics.median(f[name] for f in floors) for name in floors[0]}
         results["unpaced_lockstep_cycles_per_s"] = statistics.median(r["wall_cycles_per_s"] for r in runs)
         results["unpaced_lockstep_cycles"] = runs[0]["control_cycles"]
         results["unpaced_cpu_us_per_cycle"] = {
@@ -201,15 +215,23 @@ def main() -> None:
     print(f"link budget at 115200 baud: TELEMETRY {budget.telemetry_wire_bytes} B, SET_DUTY "
           f"{budget.set_duty_wire_bytes} B, exchange {budget.exchange_time_s * 1e3:.2f} ms, "
           f"at most {wire:.1f} exchanges/s")
+    bare = results["floor"]
+    print(f"the machine's floor (no-work processes, same bytes): paced "
+          f"{bare['paced_fraction_of_wire']:.3f} of the wire over the run, "
+          f"{bare['paced_median_fraction_of_wire']:.3f} per exchange (median); unpaced "
+          f"{bare['unpaced_exchanges_per_s']:.0f} exchanges/s")
     for mode in modes:
+        run, median = (results[f"paced_{mode}_fraction_of_wire"],
+                       results[f"paced_{mode}_median_fraction_of_wire"])
         print(f"paced {mode:8s}: {results[f'paced_{mode}_exchanges_per_s']:6.1f} exchanges/s = "
-              f"{results[f'paced_{mode}_fraction_of_wire']:.3f} of the wire over the run; per "
-              f"exchange (median) {results[f'paced_{mode}_median_fraction_of_wire']:.3f} "
-              "(target >= 0.9)")
+              f"{run:.3f} of the wire over the run ({run / bare['paced_fraction_of_wire']:.2f} of "
+              f"the floor); per exchange (median) {median:.3f} "
+              f"({median / bare['paced_median_fraction_of_wire']:.2f} of the floor) (target >= 0.9)")
     cpu = results["unpaced_cpu_us_per_cycle"]
-    print(f"unpaced lockstep: {results['unpaced_lockstep_cycles_per_s']:.0f} control cycles/s "
-          f"(target >= 2000); CPU per cycle: host {cpu['host']:.0f} µs, boards {cpu['boards']:.0f} µs, "
-          f"plant {cpu['plant']:.0f} µs")
+    rate = results["unpaced_lockstep_cycles_per_s"]
+    print(f"unpaced lockstep: {rate:.0f} control cycles/s (target >= 2000; "
+          f"{rate / bare['unpaced_exchanges_per_s']:.2f} of the floor); CPU per cycle: host "
+          f"{cpu['host']:.0f} µs, boards {cpu['boards']:.0f} µs, plant {cpu['plant']:.0f} µs")
     print(f"machine load average (1 min) at the end: {results['load_average_1min']:.2f} on "
           f"{results['cpus']} CPUs")
     print(f"{run_s:g} s simulated, emulator + drive processes from launch to exit: "

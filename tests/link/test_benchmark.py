@@ -20,3 +20,5 @@ def test_link_benchmark_runs_and_reports_json():
     assert report["paced_lockstep_median_fraction_of_wire"] > 0
     assert report["unpaced_lockstep_cycles"] == 50  # 0.5 s of 10 ms periods
     assert report["unpaced_lockstep_cycles_per_s"] > 0 and report["end_to_end_wall_s"] > 0
+    floor = report["floor"]  # the same processes doing nothing: the machine's own limit
+    assert floor["unpaced_exchanges_per_s"] > 0 and 0 < floor["paced_median_fraction_of_wire"] <= 1.01
