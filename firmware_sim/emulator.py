@@ -253,12 +253,14 @@ def serve(config: BoardConfig, options: ServeOptions, announce=print) -> dict:
                 "baud": options.baud, "paced": paced, "time_mode": config.time_mode,
                 "seed": config.seed, "terrain": options.terrain, "truth_log": options.truth_log,
                 "model": options.model, "wheel_model": model_line, **reach}
-        if options.ready_file:
-            _write_json_atomically(options.ready_file, info)
         announce(f"rover-hil boards listening on {where} ({config.time_mode}, {rate}, "
                  f"{'paced' if paced else 'unpaced'}, terrain {options.terrain}, "
                  f"seed {config.seed}; plant pid {plant.pid}, {model_line})")
+        # Running before the ready file exists: whoever reads it may signal at once, and
+        # the loop then stops cleanly on its first turn (and the line above is out).
         phase = "running"
+        if options.ready_file:
+            _write_json_atomically(options.ready_file, info)
         emulator.run()
     except _Shutdown:
         pass
