@@ -39,10 +39,12 @@ from dataclasses import asdict, dataclass
 from cobs import cobs
 
 from protocol import (
+    ACCEL_FIELDS,
     CURRENT_FIELDS,
     DRIVER_STATUS_FIELDS,
     DUTY_FIELDS,
     ENCODER_COUNT_FIELDS,
+    GYRO_FIELDS,
     MAX_STUFFED_LEN,
     MESSAGES,
     OMEGA_FIELDS,
@@ -77,9 +79,6 @@ _NACK_FOR = {
 _FROM_BOARD_ONLY = frozenset(("IDENTIFY_RESPONSE", "TELEMETRY", "FAULT"))
 
 
-_AXES = ("x", "y", "z")
-_ACCEL = tuple(f"accel_{a}_m_s2" for a in _AXES)
-_GYRO = tuple(f"gyro_{a}_rad_s" for a in _AXES)
 
 
 def _range(name: str) -> tuple[float, float]:
@@ -89,8 +88,8 @@ def _range(name: str) -> tuple[float, float]:
 # The firmware clamps to what the wire can carry (the codec rejects anything beyond).
 _OMEGA_RANGE = _range(OMEGA_FIELDS[0])
 _ANGLE_RANGE = _range(STEER_ANGLE_FIELDS[0])
-_ACCEL_RANGE = _range(_ACCEL[0])
-_GYRO_RANGE = _range(_GYRO[0])
+_ACCEL_RANGE = _range(ACCEL_FIELDS[0])
+_GYRO_RANGE = _range(GYRO_FIELDS[0])
 _INCLINE_RANGE = _range("incline_pitch_rad")
 _CURRENT_RANGE = _range(CURRENT_FIELDS[0])
 _VELOCITY_RANGE = _range("external_velocity_m_s")
@@ -386,8 +385,8 @@ class Board:
         fields.update(zip(ENCODER_COUNT_FIELDS, map(wrap_i32, m["encoder_count"]), strict=True))
         fields.update(zip(OMEGA_FIELDS, _clipped(m["omega_rad_s"], _OMEGA_RANGE), strict=True))
         fields.update(zip(STEER_ANGLE_FIELDS, _clipped(m["steer_rad"], _ANGLE_RANGE), strict=True))
-        fields.update(zip(_ACCEL, _clipped(m["accel_m_s2"], _ACCEL_RANGE), strict=True))
-        fields.update(zip(_GYRO, _clipped(m["gyro_rad_s"], _GYRO_RANGE), strict=True))
+        fields.update(zip(ACCEL_FIELDS, _clipped(m["accel_m_s2"], _ACCEL_RANGE), strict=True))
+        fields.update(zip(GYRO_FIELDS, _clipped(m["gyro_rad_s"], _GYRO_RANGE), strict=True))
         fields["incline_pitch_rad"], fields["incline_roll_rad"] = _clipped(m["incline_rad"],
                                                                            _INCLINE_RANGE)
         fields.update(zip(DRIVER_STATUS_FIELDS, (base | limited if flag else base

@@ -53,8 +53,7 @@ from .emulator import EmulatorError, ServeOptions, serve
 @click.option("--watchdog", type=click.FloatRange(min=0.0, max=65.535), default=0.25,
               show_default=True, help="Power-up watchdog timeout (s); CONFIGURE sets it.")
 @click.option("--response-time", type=click.FloatRange(min=0.0, max=1.0),
-              default=BoardConfig.response_time_s,
-              show_default=True,
+              default=BoardConfig.response_time_s, show_default=True,
               help="Paced: the firmware's time (s) from a command's last byte to its answer's "
                    "first, however long the plant process takes.")
 @click.option("--truth-log", type=click.Path(dir_okay=False), default=None,
@@ -70,8 +69,8 @@ from .emulator import EmulatorError, ServeOptions, serve
 @can_bus_options
 @click.option("--json", "as_json", is_flag=True, help="Print the exit statistics as JSON.")
 def emulate(link, use_pty, port, baud, pace, lockstep, terrain, scenario, suspension, seed,
-            control_period, telemetry_rate, watchdog, response_time, truth_log, ready_file, stats_file, model,
-            as_json, **can_kwargs):
+            control_period, telemetry_rate, watchdog, response_time, truth_log, ready_file,
+            stats_file, model, as_json, **can_kwargs):
     """Emulated rover boards and the plant behind them, until SIGINT or SIGTERM."""
     can_settings = can_settings_from(can_kwargs)
     if use_pty and port:

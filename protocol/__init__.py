@@ -33,10 +33,12 @@ from .framing import (
     SEQ_MODULUS,
 )
 from .messages import (
+    ACCEL_FIELDS,
     CURRENT_FIELDS,
     DRIVER_STATUS_FIELDS,
     DUTY_FIELDS,
     ENCODER_COUNT_FIELDS,
+    GYRO_FIELDS,
     MESSAGES,
     MESSAGES_BY_ID,
     OMEGA_FIELDS,
@@ -54,11 +56,13 @@ from .messages import (
 )
 
 __all__ = [
+    "ACCEL_FIELDS",
     "COUNTERS",
     "CURRENT_FIELDS",
     "DRIVER_STATUS_FIELDS",
     "DUTY_FIELDS",
     "ENCODER_COUNT_FIELDS",
+    "GYRO_FIELDS",
     "OMEGA_FIELDS",
     "STEER_ANGLE_FIELDS",
     "STEER_SETPOINT_FIELDS",

@@ -261,6 +261,9 @@ OMEGA_FIELDS = wheel_field_names("omega_{wheel}_rad_s")
 STEER_ANGLE_FIELDS = wheel_field_names("steer_angle_{wheel}_rad")
 DRIVER_STATUS_FIELDS = wheel_field_names("driver_status_{wheel}")
 CURRENT_FIELDS = wheel_field_names("current_{wheel}_a")
+# Per-axis IMU field names, x (forward), y (left), z (up).
+ACCEL_FIELDS = tuple(f"accel_{axis}_m_s2" for axis in "xyz")
+GYRO_FIELDS = tuple(f"gyro_{axis}_rad_s" for axis in "xyz")
 
 
 def _per_wheel(
@@ -410,14 +413,12 @@ MESSAGE_LIST: tuple[Message, ...] = (
                 unit="rad",
             ),
             *(
-                Field(
-                    f"accel_{axis}_m_s2", "i16", f"body acceleration, {axis}", ACCEL_SCALE, "m/s²"
-                )
-                for axis in "xyz"
+                Field(name, "i16", f"body acceleration, {axis}", ACCEL_SCALE, "m/s²")
+                for axis, name in zip("xyz", ACCEL_FIELDS, strict=True)
             ),
             *(
-                Field(f"gyro_{axis}_rad_s", "i16", f"body rate, about {axis}", GYRO_SCALE, "rad/s")
-                for axis in "xyz"
+                Field(name, "i16", f"body rate, about {axis}", GYRO_SCALE, "rad/s")
+                for axis, name in zip("xyz", GYRO_FIELDS, strict=True)
             ),
             Field("incline_pitch_rad", "i16", "inclinometer pitch", ANGLE_SCALE, "rad"),
             Field("incline_roll_rad", "i16", "inclinometer roll", ANGLE_SCALE, "rad"),

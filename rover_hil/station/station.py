@@ -33,10 +33,12 @@ from dataclasses import dataclass
 import numpy as np
 
 from protocol import (
+    ACCEL_FIELDS,
     CURRENT_FIELDS,
     DRIVER_STATUS_FIELDS,
     DUTY_FIELDS,
     ENCODER_COUNT_FIELDS,
+    GYRO_FIELDS,
     OMEGA_FIELDS,
     PROTOCOL_VERSION,
     STEER_ANGLE_FIELDS,
@@ -63,12 +65,10 @@ class StationError(Exception):
 
 
 
-_ACCEL_FIELDS = ("accel_x_m_s2", "accel_y_m_s2", "accel_z_m_s2")
-_GYRO_FIELDS = ("gyro_x_rad_s", "gyro_y_rad_s", "gyro_z_rad_s")
 # One array of floats and one of ints per frame, the vectors as slices of them: a few
 # numpy calls instead of one per vector, between a TELEMETRY's arrival and its SET_DUTY.
-_FLOAT_VALUES = operator.itemgetter(*OMEGA_FIELDS, *STEER_ANGLE_FIELDS, *_ACCEL_FIELDS,
-                                    *_GYRO_FIELDS, *CURRENT_FIELDS)
+_FLOAT_VALUES = operator.itemgetter(*OMEGA_FIELDS, *STEER_ANGLE_FIELDS, *ACCEL_FIELDS,
+                                    *GYRO_FIELDS, *CURRENT_FIELDS)
 _INT_VALUES = operator.itemgetter(*ENCODER_COUNT_FIELDS, *DRIVER_STATUS_FIELDS)
 _VELOCITY_VALID = int(ExternalVelocityFlags.VALID)  # an int: IntFlag arithmetic is slow
 
