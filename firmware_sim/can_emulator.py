@@ -16,6 +16,7 @@ does not depend on it.
 
 from __future__ import annotations
 
+import math
 import time
 
 from protocol.can import BOARD, can_budget
@@ -23,6 +24,7 @@ from rover_hil.transport import TransportTimeout
 from rover_hil.transport.can_bus import CanTransport
 
 from .board import Board
+from .busy_wait import HOST_COMMAND_POLL_S, read_soon
 from .pacing import CanBusPacer
 from .slcan import SlcanAdapterBus
 
@@ -31,8 +33,11 @@ IDLE_WAKEUP_S = 0.05  # longest the loop sleeps: how soon it notices a stop requ
 
 
 class CanEmulator:
-    def __init__(self, transport: CanTransport, config, plant, *, bitrate: int, paced: bool = False):
+    def __init__(self, transport: CanTransport, config, plant, *, bitrate: int, paced: bool = False,
+                 busy_wait: bool = False):
         self.transport = transport
+        self.busy_wait = busy_wait  # poll for the host's next frames (firmware_sim.busy_wait)
+        self._poll_until = -math.inf
         self.bitrate = bitrate
         self.pacer = CanBusPacer(bitrate) if paced else None
         self.stop_requested = False
@@ -69,6 +74,8 @@ class CanEmulator:
             self.transport.write(frames)
         except TransportTimeout:
             self.write_drops += 1  # nobody acknowledges on the bus: the frames are gone
+        if self.busy_wait:
+            self._poll_until = time.monotonic() + HOST_COMMAND_POLL_S
 
     def run(self) -> None:
         board, transport, decoder, pacer = self.board, self.transport, self.decoder, self.pacer
@@ -88,11 +95,13 @@ class CanEmulator:
             if pacer is not None:
                 deadline = min(deadline, pacer.next_deadline())
             timeout = max(0.0, deadline - monotonic())
-            if pacer is None or pacer.has_room:
-                frames = transport.read(READ_FRAMES, timeout)
-            else:
+            if pacer is not None and not pacer.has_room:
                 time.sleep(timeout)
                 continue
+            if self._poll_until > now:
+                frames = read_soon(transport.read, READ_FRAMES, self._poll_until, deadline)
+            else:
+                frames = transport.read(READ_FRAMES, timeout)
             if not frames:
                 continue
             if self._mismatched():

@@ -52,6 +52,11 @@ from .emulator import EmulatorError, ServeOptions, serve
                    "host's CONFIGURE sets it.")
 @click.option("--watchdog", type=click.FloatRange(min=0.0, max=65.535), default=0.25,
               show_default=True, help="Power-up watchdog timeout (s); CONFIGURE sets it.")
+@click.option("--busy-wait/--no-busy-wait", default=None,
+              help="Poll instead of sleeping while an answer is due within 2 ms (the plant's "
+                   "reply, the host's next command): a faster loop for a CPU's worth of "
+                   "polling. Default: on in lockstep without pacing, where two or more CPUs "
+                   "are usable.")
 @click.option("--response-time", type=click.FloatRange(min=0.0, max=1.0),
               default=BoardConfig.response_time_s, show_default=True,
               help="Paced: the firmware's time (s) from a command's last byte to its answer's "
@@ -69,8 +74,8 @@ from .emulator import EmulatorError, ServeOptions, serve
 @can_bus_options
 @click.option("--json", "as_json", is_flag=True, help="Print the exit statistics as JSON.")
 def emulate(link, use_pty, port, baud, pace, lockstep, terrain, scenario, suspension, seed,
-            control_period, telemetry_rate, watchdog, response_time, truth_log, ready_file,
-            stats_file, model, as_json, **can_kwargs):
+            control_period, telemetry_rate, watchdog, busy_wait, response_time, truth_log,
+            ready_file, stats_file, model, as_json, **can_kwargs):
     """Emulated rover boards and the plant behind them, until SIGINT or SIGTERM."""
     can_settings = can_settings_from(can_kwargs)
     if use_pty and port:
@@ -91,7 +96,8 @@ def emulate(link, use_pty, port, baud, pace, lockstep, terrain, scenario, suspen
         raise click.UsageError(str(exc)) from None
     options = ServeOptions(port=port, baud=baud, pace=pace, terrain=terrain,
                            suspension=suspension, truth_log=truth_log, ready_file=ready_file,
-                           stats_file=stats_file, link=link, can=can_settings, model=model)
+                           stats_file=stats_file, link=link, can=can_settings, model=model,
+                           busy_wait=busy_wait)
     try:
         stats = serve(config, options, announce=lambda text: click.echo(text))
     except EmulatorError as exc:

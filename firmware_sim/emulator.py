@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import contextlib
 import json
+import math
 import os
 import signal
 import time
@@ -31,6 +32,7 @@ from rover_hil.transport import (
 )
 
 from .board import Board, wire_telemetry_limit_hz
+from .busy_wait import HOST_COMMAND_POLL_S, default_busy_wait, read_soon
 from .config import BoardConfig
 from .pacing import RxPacer, TxPacer
 from .plant_link import PlantError, PlantLink
@@ -51,8 +53,10 @@ class _Shutdown(BaseException):
 
 class Emulator:
     def __init__(self, transport: Transport, config: BoardConfig, plant, *, baud: int,
-                 paced: bool, clock=time.monotonic):
+                 paced: bool, clock=time.monotonic, busy_wait: bool = False):
         self.transport = transport
+        self.busy_wait = busy_wait  # poll for the host's next command (firmware_sim.busy_wait)
+        self._poll_until = -math.inf
         self._clock = clock  # the wall clock; a test steps its own
         self.baud = baud
         self.paced = paced
@@ -98,6 +102,8 @@ class Emulator:
             self.transport.write(data)
         except TransportTimeout:
             self.write_drops += 1  # nobody reading a real port: the bytes are gone, as on a wire
+        if self.busy_wait:
+            self._poll_until = self._clock() + HOST_COMMAND_POLL_S
 
     def run(self) -> None:
         board, tx, rx, transport = self.board, self.tx, self.rx, self.transport
@@ -118,11 +124,13 @@ class Emulator:
             if tx is not None:
                 deadline = min(deadline, tx.next_deadline(), rx.next_deadline())
             timeout = max(0.0, deadline - monotonic())
-            if rx is None or rx.has_room:
-                data = transport.read(READ_SIZE, timeout)
-            else:
+            if rx is not None and not rx.has_room:
                 time.sleep(timeout)
                 data = b""
+            elif self._poll_until > now:
+                data = read_soon(transport.read, READ_SIZE, self._poll_until, deadline, monotonic)
+            else:
+                data = transport.read(READ_SIZE, timeout)
             now = monotonic()
             self._check_line(now, force=bool(data))
             if not data:
@@ -159,6 +167,7 @@ class ServeOptions:
     ready_file: str | None = None
     stats_file: str | None = None
     plant_start_timeout_s: float = 300.0
+    busy_wait: bool | None = None  # None: firmware_sim.busy_wait.default_busy_wait
     link: str = "serial"  # or "can"
     can: object = None  # rover_hil.cli.can_options.CanSettings, for link "can"
     model: str | None = None  # wheel model.json for the plant (rover-hil discrepancy --out)
@@ -233,28 +242,33 @@ def serve(config: BoardConfig, options: ServeOptions, announce=print) -> dict:
         else:
             transport = SerialTransport(options.port, options.baud, write_timeout_s=0.5)
             paced = False if options.pace is None else options.pace
+        busy_wait = (default_busy_wait(config.time_mode == "lockstep", paced)
+                     if options.busy_wait is None else options.busy_wait)
         plant = PlantLink(terrain=options.terrain, suspension=options.suspension,
                           dt_s=options.plant_dt_s, truth_log=options.truth_log,
-                          model=options.model)
+                          model=options.model, busy_wait=busy_wait)
         plant.wait_ready(options.plant_start_timeout_s)
         if options.link == "can":
             from .can_emulator import CanEmulator
 
             emulator = CanEmulator(transport, config, plant, bitrate=transport.bitrate,
-                                   paced=paced)
+                                   paced=paced, busy_wait=busy_wait)
             port = reach["port"]
             where = f"CAN node {reach['can_node']} via {reach['can_interface']} on {reach['can_channel']}"
             rate = f"{transport.bitrate} bit/s"
         else:
-            emulator = Emulator(transport, config, plant, baud=options.baud, paced=paced)
+            emulator = Emulator(transport, config, plant, baud=options.baud, paced=paced,
+                                busy_wait=busy_wait)
             port = transport.slave_path if isinstance(transport, PtyTransport) else options.port
             where, rate = port, f"{options.baud} baud"
         info = {"port": port, "link": options.link, "pid": os.getpid(), "plant_pid": plant.pid,
-                "baud": options.baud, "paced": paced, "time_mode": config.time_mode,
+                "baud": options.baud, "paced": paced, "busy_wait": busy_wait,
+                "time_mode": config.time_mode,
                 "seed": config.seed, "terrain": options.terrain, "truth_log": options.truth_log,
                 "model": options.model, "wheel_model": model_line, **reach}
         announce(f"rover-hil boards listening on {where} ({config.time_mode}, {rate}, "
-                 f"{'paced' if paced else 'unpaced'}, terrain {options.terrain}, "
+                 f"{'paced' if paced else 'unpaced'}{', busy-wait' if busy_wait else ''}, "
+                 f"terrain {options.terrain}, "
                  f"seed {config.seed}; plant pid {plant.pid}, {model_line})")
         # Running before the ready file exists: whoever reads it may signal at once, and
         # the loop then stops cleanly on its first turn (and the line above is out).

@@ -27,6 +27,8 @@ from rover_hil.plant.process import (
     PlantSample,
 )
 
+from .busy_wait import PLANT_REPLY_POLL_S
+
 
 class PlantError(RuntimeError):
     """The plant process failed; the message says how, in one sentence."""
@@ -35,7 +37,9 @@ class PlantError(RuntimeError):
 class PlantLink:
     def __init__(self, *, terrain: str = "flat", suspension: str = "bogie", dt_s: float = 1e-3,
                  truth_log: str | None = None, model: str | None = None,
-                 python: str = sys.executable):
+                 python: str = sys.executable, busy_wait: bool = False):
+        """``busy_wait``: poll the channel for each reply, up to
+        `firmware_sim.busy_wait.PLANT_REPLY_POLL_S`, before sleeping on it."""
         command = [python, "-m", "rover_hil.plant.process", "--terrain", terrain,
                    "--suspension", suspension, "--dt", repr(dt_s)]
         if truth_log:
@@ -48,6 +52,8 @@ class PlantLink:
                                         stderr=self._stderr, bufsize=0, close_fds=True)
         self._in = self.process.stdin.fileno()
         self._out = self.process.stdout.fileno()
+        os.set_blocking(self._out, False)  # read when select says so, or polled
+        self.busy_wait = busy_wait
         self.dt_s = dt_s
         self.current_limit_A = float("nan")
         self.requests = 0
@@ -106,8 +112,14 @@ class PlantLink:
             os.write(self._in, REQUEST.pack(OP_STEP, n_steps, d0, d1, d2, d3, s0, s1, s2, s3))
             view = memoryview(self._buffer)
             got = 0
+            poll_until = time.monotonic() + PLANT_REPLY_POLL_S if self.busy_wait else 0.0
             while got < RESPONSE_SIZE:
-                n = os.readv(self._out, [view[got:]])
+                try:
+                    n = os.readv(self._out, [view[got:]])
+                except BlockingIOError:
+                    if time.monotonic() >= poll_until:
+                        select.select([self._out], [], [])
+                    continue
                 if n == 0:
                     raise self._failure("closed its channel")
                 got += n

@@ -48,9 +48,10 @@ def test_the_plant_process_steps_logs_truth_and_exits_cleanly(tmp_path):
         assert math.isfinite(float(last[name]))
 
 
-def test_the_process_gives_the_same_bits_as_the_physics_in_process():
+@pytest.mark.parametrize("busy_wait", [False, True])
+def test_the_process_gives_the_same_bits_as_the_physics_in_process(busy_wait):
     local = InProcessPlant(terrain="hump")
-    remote = PlantLink(terrain="hump")
+    remote = PlantLink(terrain="hump", busy_wait=busy_wait)
     try:
         remote.wait_ready(240)
         for n in (0, 1, 10, 37, 500):

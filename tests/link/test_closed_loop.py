@@ -7,6 +7,7 @@ from collections import Counter
 
 import pytest
 
+from firmware_sim.busy_wait import usable_cpus
 from protocol import MESSAGES
 from rover_hil.station.recorder import log_columns
 
@@ -24,6 +25,7 @@ def _drive(port: str, log, *extra: str) -> dict:
 
 def test_a_closed_loop_runs_and_its_log_accounts_for_every_frame(emulator, tmp_path):
     board = emulator(lockstep=True)
+    assert board.info["busy_wait"] == (usable_cpus() >= 2)  # the default in unpaced lockstep
     log = tmp_path / "link.csv"
     summary = _drive(board.port, log, "--duration", "2", "--controller", "speed")
     board_stats = (board.stop(), board.stats())[1]["board"]
@@ -63,7 +65,9 @@ def test_a_closed_loop_runs_and_its_log_accounts_for_every_frame(emulator, tmp_p
 def test_a_lockstep_run_with_a_seed_gives_the_same_log_twice(emulator, tmp_path):
     logs, truths = [], []
     for run, seed in enumerate((7, 7, 8)):
-        board = emulator(lockstep=True, seed=seed, terrain="slope:5:0.6", name=f"run{run}")
+        # The second run sleeps where the others may poll: how the boards wait changes nothing.
+        waiting = ("--no-busy-wait",) if run == 1 else ()
+        board = emulator(*waiting, lockstep=True, seed=seed, terrain="slope:5:0.6", name=f"run{run}")
         log = tmp_path / f"run{run}.csv"
         _drive(board.port, log, "--duration", "3")
         board.stop()
@@ -80,6 +84,7 @@ def test_a_lockstep_run_with_a_seed_gives_the_same_log_twice(emulator, tmp_path)
 
 def test_realtime_streaming_loop_runs_with_pacing(emulator, tmp_path):
     board = emulator(lockstep=False, pace=True)
+    assert not board.info["busy_wait"]
     log = tmp_path / "stream.csv"
     summary = _drive(board.port, log, "--duration", "1.5", "--rate", "50")
     rows = read_log(log)

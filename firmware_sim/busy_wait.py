@@ -1,0 +1,44 @@
+"""Polling instead of sleeping while an answer is due within a millisecond or two.
+
+In lockstep without pacing, the host, the boards and the plant hand one message along at a
+time, and each hand-over wakes a sleeping process. On a virtual machine such a wake-up
+costs more than the work it starts, and the work itself runs slower on the caches a sleep
+left cold (`benchmarks/link.py` measures it: on the 2-core VM of this project the loop ran
+about a third faster once the boards polled). So in that mode the boards poll:
+
+- for the plant's reply (`PLANT_REPLY_POLL_S`), which follows the request after the
+  physics, about 100 µs for a 10 ms control period;
+- after writing to the host, for its next command (`HOST_COMMAND_POLL_S`).
+
+Each poll is bounded; past it the boards sleep as before. Polling needs a CPU of its own,
+so by default it is on only in unpaced lockstep where this process may use two or more.
+"""
+
+from __future__ import annotations
+
+import os
+import time
+
+PLANT_REPLY_POLL_S = 0.002
+HOST_COMMAND_POLL_S = 0.001
+
+
+def usable_cpus() -> int:
+    if hasattr(os, "sched_getaffinity"):
+        return len(os.sched_getaffinity(0))
+    return os.cpu_count() or 1
+
+
+def default_busy_wait(lockstep: bool, paced: bool) -> bool:
+    """On in unpaced lockstep (the mode whose point is speed) with two CPUs or more."""
+    return lockstep and not paced and usable_cpus() >= 2
+
+
+def read_soon(read, size: int, poll_until_s: float, deadline_s: float, clock=time.monotonic):
+    """``read(size, timeout_s)`` that polls (timeout 0) until ``poll_until_s`` and then waits
+    until ``deadline_s`` (times on ``clock``)."""
+    while clock() < poll_until_s:
+        data = read(size, 0.0)
+        if data:
+            return data
+    return read(size, max(0.0, deadline_s - clock()))

@@ -1,0 +1,50 @@
+"""Polling for an answer that is due soon, and when the boards do it."""
+
+from __future__ import annotations
+
+import pytest
+
+from firmware_sim import busy_wait
+from firmware_sim.busy_wait import default_busy_wait, read_soon
+
+
+class SteppedClock:
+    def __init__(self) -> None:
+        self.now_s = 0.0
+
+    def __call__(self) -> float:
+        return self.now_s
+
+
+def scripted_read(clock: SteppedClock, answers: dict[int, bytes], calls: list):
+    """A link whose answer arrives on the n-th call; a poll costs 10 µs, a wait its timeout."""
+
+    def read(size: int, timeout_s: float) -> bytes:
+        calls.append(timeout_s)
+        clock.now_s += timeout_s or 10e-6
+        return answers.get(len(calls), b"")
+
+    return read
+
+
+def test_an_answer_that_comes_while_polling_is_taken_without_sleeping():
+    clock, calls = SteppedClock(), []
+    read = scripted_read(clock, {3: b"reply"}, calls)
+    assert read_soon(read, 64, poll_until_s=1e-3, deadline_s=0.05, clock=clock) == b"reply"
+    assert calls == [0.0, 0.0, 0.0]
+
+
+def test_past_the_poll_it_waits_until_the_deadline():
+    clock, calls = SteppedClock(), []
+    read = scripted_read(clock, {}, calls)
+    assert read_soon(read, 64, poll_until_s=1e-3, deadline_s=0.05, clock=clock) == b""
+    assert all(timeout == 0.0 for timeout in calls[:-1]) and len(calls) == 101
+    assert calls[-1] == pytest.approx(0.05 - 1e-3)  # the wait ends at the deadline, not later
+
+
+@pytest.mark.parametrize(("lockstep", "paced", "cpus", "expected"), [
+    (True, False, 2, True), (True, False, 1, False), (True, True, 4, False), (False, False, 4, False)])
+def test_the_boards_poll_only_in_unpaced_lockstep_with_a_cpu_to_spare(monkeypatch, lockstep, paced,
+                                                                       cpus, expected):
+    monkeypatch.setattr(busy_wait, "usable_cpus", lambda: cpus)
+    assert default_busy_wait(lockstep, paced) is expected
