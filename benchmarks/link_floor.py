@@ -15,6 +15,9 @@ of these:
   later in two writes (64 bytes, then the rest, at the times the wire would have carried
   them); the host answers each TELEMETRY at once. The exchange rate against the wire's,
   over the run and from the median exchange.
+
+The bare board waits as the emulated boards do by default (`firmware_sim.busy_wait`):
+polling in unpaced lockstep where two CPUs are usable, sleeping otherwise.
 """
 
 from __future__ import annotations
@@ -33,6 +36,11 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
+from firmware_sim.busy_wait import (  # noqa: E402
+    HOST_COMMAND_POLL_S,
+    PLANT_REPLY_POLL_S,
+    default_busy_wait,
+)
 from firmware_sim.config import BoardConfig  # noqa: E402
 from protocol import link_budget  # noqa: E402
 from protocol.budget import UART_8N1_BITS_PER_BYTE  # noqa: E402
@@ -62,28 +70,42 @@ _BOARD = """
 import os, select, sys, time
 (pty_fd, to_plant, from_plant, command, telemetry, request, response) = map(int, sys.argv[1:8])
 byte_s, response_s, chunk = float(sys.argv[8]), float(sys.argv[9]), 64
+plant_poll_s, host_poll_s = float(sys.argv[10]), float(sys.argv[11])
 paced = byte_s > 0
 answer, ask = bytes(telemetry), bytes(request)
+os.set_blocking(pty_fd, False)
+os.set_blocking(from_plant, False)
 
 def wait_until(deadline):
     while (left := deadline - time.monotonic()) > 0:
         select.select([], [], [], left)
 
+def read(fd, size, poll_s):
+    # Poll for up to poll_s (as the boards do when they busy-wait), then sleep on it.
+    until = time.monotonic() + poll_s
+    while True:
+        try:
+            data = os.read(fd, size)
+        except BlockingIOError:
+            if time.monotonic() >= until:
+                select.select([fd], [], [])
+            continue
+        if not data:
+            sys.exit(0)
+        return data
+
 while True:
     got, first_read = 0, None
     while got < command:
-        data = os.read(pty_fd, 4096)
-        if not data:
-            sys.exit(0)
+        got += len(read(pty_fd, 4096, host_poll_s))
         first_read = first_read or time.monotonic()
-        got += len(data)
     if paced:
         wait_until(first_read + command * byte_s)  # the command's last byte is in
         start = first_read + command * byte_s + response_s
     os.write(to_plant, ask)
     back = 0
     while back < response:
-        back += len(os.read(from_plant, response - back))
+        back += len(read(from_plant, response - back, plant_poll_s))
     if paced:
         wait_until(start + chunk * byte_s)
         os.write(pty_fd, answer[:chunk])
@@ -108,8 +130,11 @@ def exchanges(seconds: float, paced: bool) -> dict:
     byte_s = UART_8N1_BITS_PER_BYTE / BAUD if paced else 0.0
     plant = _python(_PLANT, REQUEST.size, RESPONSE_SIZE, plant_in_r, plant_out_w,
                     pass_fds=(plant_in_r, plant_out_w))
+    # Waiting as the boards do by default: polling in unpaced lockstep where CPUs allow.
+    polls = ((PLANT_REPLY_POLL_S, HOST_COMMAND_POLL_S) if default_busy_wait(True, paced)
+             else (0.0, 0.0))
     board = _python(_BOARD, master, plant_in_w, plant_out_r, SET_DUTY_BYTES, TELEMETRY_BYTES,
-                    REQUEST.size, RESPONSE_SIZE, byte_s, BoardConfig.response_time_s,
+                    REQUEST.size, RESPONSE_SIZE, byte_s, BoardConfig.response_time_s, *polls,
                     pass_fds=(master, plant_in_w, plant_out_r))
     for fd in (master, plant_in_r, plant_in_w, plant_out_r, plant_out_w):
         os.close(fd)
