@@ -86,6 +86,9 @@ class Emulator:
             self._next_line_check = now + LINE_CHECK_PERIOD_S
 
     def _send(self, wire: bytes) -> None:
+        if self._mismatched:
+            self.baud_mismatch_bytes += len(wire)
+            wire = resample(wire, self.baud, self.host_baud)
         if self.tx is not None:
             # An answer is timed from its command's arrival, a message of the boards' own
             # (telemetry, fault) from now.
@@ -95,11 +98,6 @@ class Emulator:
             self._write(wire)
 
     def _write(self, data: bytes) -> None:
-        # The mismatch applies as the bytes go out, not when they were queued: a host that
-        # has just reopened the port at another rate must not get a queued frame through.
-        if self._mismatched:
-            self.baud_mismatch_bytes += len(data)
-            data = resample(data, self.baud, self.host_baud)
         try:
             self.transport.write(data)
         except TransportTimeout:
