@@ -269,6 +269,10 @@ class CanDecoder:
     def counters(self) -> dict[str, int]:
         return {name: getattr(self, name) for name in (*CAN_COUNTERS, "bytes_discarded")}
 
+    def join_stream(self) -> None:
+        """As `FrameDecoder.join_stream`. Nothing to do: CAN frames delimit themselves, and
+        the later segments of a message joined mid-way are counted as stray."""
+
     @property
     def buffered_bytes(self) -> int:
         """Data bytes of messages whose last segment has not come yet."""

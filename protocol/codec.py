@@ -202,6 +202,7 @@ COUNTERS = (
     "version_errors",
     "unknown_type",
     "length_errors",
+    "joined_mid_frame",
     "bytes_discarded",
 )
 
@@ -214,11 +215,17 @@ class FrameDecoder:
     one oversize frame and dropped up to the next 0x00. ``bytes_discarded`` counts every
     wire byte (delimiter included) that did not end up in a good frame; bare delimiters
     between frames are idle fill, not discards.
+
+    After `join_stream` (a receiver that starts listening to a stream in progress), a first
+    piece that does not decode is the tail of a frame sent before it listened: it counts
+    as ``joined_mid_frame``, not as an error, and its bytes as discarded.
     """
 
     def __init__(self) -> None:
         self._pending = bytearray()
         self._discarding = False
+        self._joining = False
+        self.joined_mid_frame = 0
         self.frames_ok = 0
         self.crc_errors = 0
         self.framing_errors = 0
@@ -231,6 +238,11 @@ class FrameDecoder:
     @property
     def counters(self) -> dict[str, int]:
         return {name: getattr(self, name) for name in COUNTERS}
+
+    def join_stream(self) -> None:
+        """The next bytes come from a stream already under way (a port just opened or
+        flushed): up to the first delimiter they may be the rest of a frame."""
+        self._joining = True
 
     @property
     def buffered_bytes(self) -> int:
@@ -250,15 +262,16 @@ class FrameDecoder:
             else:
                 chunk = data[start:end]
             start = end + 1
+            joining, self._joining = self._joining, False
             if self._discarding:
                 self._discarding = False
                 self.bytes_discarded += len(chunk) + 1
             elif chunk:
-                self._decode_chunk(chunk, frames)
+                self._decode_chunk(chunk, frames, joining)
         self._hold(data[start:])
         return frames
 
-    def _decode_chunk(self, chunk: bytes, frames: list[Frame]) -> None:
+    def _decode_chunk(self, chunk: bytes, frames: list[Frame], joining: bool = False) -> None:
         if len(chunk) > MAX_STUFFED_LEN:
             self.oversize_frames += 1
             self.bytes_discarded += len(chunk) + 1
@@ -266,7 +279,8 @@ class FrameDecoder:
         try:
             frames.append(_decode_stuffed(chunk))
         except FrameError as error:
-            setattr(self, error.counter, getattr(self, error.counter) + 1)
+            counter = "joined_mid_frame" if joining else error.counter
+            setattr(self, counter, getattr(self, counter) + 1)
             self.bytes_discarded += len(chunk) + 1
         else:
             self.frames_ok += 1

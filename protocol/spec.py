@@ -409,7 +409,10 @@ def render() -> str:
         "5. unknown type id [`unknown_type`]",
         "6. payload size ≠ the type's [`length_errors`]",
         "",
-        "All bytes of a skipped frame, its delimiter included, add to `bytes_discarded`.",
+        "All bytes of a skipped frame, its delimiter included, add to `bytes_discarded`. "
+        "A receiver that starts listening while the other side streams (a host opening the "
+        "port) may first get the tail of a frame: the host counts a first piece that does "
+        "not decode as `joined_mid_frame`, not as an error.",
         "",
         "## Exchanges",
         "",

@@ -19,7 +19,10 @@ class SerialFormat:
     name = "serial"
     # A bare delimiter flushes a receiver's half-received garbage (see protocol/SPEC.md).
     idle = b"\x00"
-    error_counters = tuple(c for c in COUNTERS if c not in ("frames_ok", "bytes_discarded"))
+    error_counters = tuple(c for c in COUNTERS
+                           if c not in ("frames_ok", "joined_mid_frame", "bytes_discarded"))
+    # What discarded bytes can be: an error, or the tail of a frame joined mid-way.
+    discard_counters = (*error_counters, "joined_mid_frame")
 
     def encode(self, name: str, fields, seq: int) -> bytes:
         return encode(name, fields, seq)
@@ -60,6 +63,7 @@ class CanFormat:
     name = "can"
     idle = None  # a CAN controller's receiver resynchronises on every frame by itself
     error_counters = ("length_errors", "incomplete_messages", "stray_segments")
+    discard_counters = error_counters
 
     def __init__(self, side: str = HOST, board_node: int = DEFAULT_BOARD_NODE):
         if side not in SIDES:

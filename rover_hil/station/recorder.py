@@ -16,7 +16,8 @@ Log format (CSV, one header line, then one row per event, in the order they happ
   rows is the decoder's ``bytes_discarded``).
 - ``error``: on rx error rows, what was wrong: ``crc_errors``, ``framing_errors``,
   ``oversize_frames``, ``version_errors``, ``unknown_type``, ``length_errors`` (the
-  `protocol.FrameDecoder` counters), or ``discarded`` for the rest of an oversize run;
+  `protocol.FrameDecoder` counters; ``joined_mid_frame``: the tail of a frame that was on
+  the wire when the station connected), or ``discarded`` for the rest of an oversize run;
   over CAN ``length_errors``, ``incomplete_messages``, ``stray_segments`` (the
   `protocol.CanDecoder` counters); on event rows, the event.
 - then every field of every message (protocol/SPEC.md), decoded to SI (the values the
@@ -88,7 +89,7 @@ class Recorder:
         self.start_time = clock() if start_time is None else start_time
         self.wire_format = wire_format
         self.decoder = wire_format.decoder()
-        self._error_names = wire_format.error_counters
+        self._error_names = wire_format.discard_counters
         self._error_counts = [0] * len(self._error_names)
         if wire_format.name == "can":
             self.receive = self._receive_can
@@ -107,6 +108,10 @@ class Recorder:
 
     def now(self) -> float:
         return self.clock() - self.start_time
+
+    def join_stream(self) -> None:
+        """The station has just flushed its input: what comes next may begin mid-frame."""
+        self.decoder.join_stream()
 
     # ---- input ---------------------------------------------------------------------------
 

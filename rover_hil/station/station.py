@@ -194,6 +194,8 @@ class Station:
             self.transport.reset_input()
         except TransportError as exc:
             raise StationError(str(exc)) from None
+        # A board that streams may be mid-frame: its tail is not a link error.
+        recorder.join_stream()
         self._wall_start = time.monotonic()
         deadline = self._wall_start + config.connect_timeout_s
         next_try = 0.0

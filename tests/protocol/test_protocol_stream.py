@@ -11,7 +11,7 @@ from protocol import COUNTERS, MAX_PAYLOAD_LEN, MAX_STUFFED_LEN, FrameDecoder, e
 from protocol.framing import PROTOCOL_VERSION, encode_frame, frame_bytes
 
 FAST = settings(max_examples=60, deadline=None)
-ERROR_COUNTERS = [c for c in COUNTERS if c not in ("frames_ok", "bytes_discarded")]
+ERROR_COUNTERS = [c for c in COUNTERS if c not in ("frames_ok", "joined_mid_frame", "bytes_discarded")]
 
 GOOD_FRAMES = [
     encode("HEARTBEAT", {"time_s": 0.5}, 1),
@@ -164,3 +164,24 @@ def test_wrong_version_unknown_type_and_wrong_length_are_counted() -> None:
     assert [f.fields for f in FrameDecoder().feed(encode_frame(0x03, 1, payload))] == [
         {"time_s": 0.1}
     ]
+
+
+@given(cut=st.integers(1, len(GOOD_FRAMES[1]) - 2), chunk=st.integers(1, 64))
+def test_a_receiver_that_joins_mid_frame_counts_the_tail_apart_from_errors(cut, chunk) -> None:
+    tail = GOOD_FRAMES[1][cut:]  # the rest of a frame that was on the wire before
+    decoder = FrameDecoder()
+    decoder.join_stream()
+    frames = feed_in_pieces(decoder, tail + GOOD_FRAMES[0] + NEXT,
+                            list(range(chunk, len(tail) + 60, chunk)))
+    assert errors(decoder) == 0 and decoder.joined_mid_frame == 1
+    assert decoder.bytes_discarded == len(tail)
+    assert [f.seq for f in frames] == [1, 77]
+
+
+def test_only_the_first_piece_after_joining_is_forgiven() -> None:
+    good = encode("HEARTBEAT", {"time_s": 1.0}, 1)
+    decoder = FrameDecoder()
+    decoder.join_stream()
+    decoder.feed(good[5:] + good[5:] + good)
+    assert (decoder.joined_mid_frame, decoder.framing_errors + decoder.crc_errors) == (1, 1)
+    assert decoder.frames_ok == 1
