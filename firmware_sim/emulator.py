@@ -41,6 +41,7 @@ from .uart import resample
 READ_SIZE = 4096
 IDLE_WAKEUP_S = 0.05  # longest the loop sleeps: how soon it notices a stop request
 LINE_CHECK_PERIOD_S = 0.2
+LINE_CHECK_AT_SEND_S = 0.005
 
 
 class EmulatorError(RuntimeError):
@@ -66,6 +67,7 @@ class Emulator:
         self._line_baud_source = transport if isinstance(transport, PtyTransport) else None
         self.host_baud: int | None = None
         self._next_line_check = 0.0
+        self._line_checked_at = -math.inf
         self.baud_mismatch_bytes = 0
         self.write_drops = 0
         self.response_time_s = config.response_time_s
@@ -84,8 +86,15 @@ class Emulator:
         if self._line_baud_source is not None and (force or now >= self._next_line_check):
             self.host_baud = self._line_baud_source.line_baudrate()
             self._next_line_check = now + LINE_CHECK_PERIOD_S
+            self._line_checked_at = now
 
     def _send(self, wire: bytes) -> None:
+        # Each frame is sent at the rate the host's line had a moment ago, not up to a
+        # check period ago: a host that has just opened the port at another rate gets
+        # none through, even before its first bytes arrive.
+        now = self._clock()
+        if now - self._line_checked_at > LINE_CHECK_AT_SEND_S:
+            self._check_line(now, force=True)
         if self._mismatched:
             self.baud_mismatch_bytes += len(wire)
             wire = resample(wire, self.baud, self.host_baud)
