@@ -16,6 +16,7 @@ so by default it is on only in unpaced lockstep where this process may use two o
 
 from __future__ import annotations
 
+import math
 import os
 import time
 
@@ -32,6 +33,27 @@ def usable_cpus() -> int:
 def default_busy_wait(lockstep: bool, paced: bool) -> bool:
     """On in unpaced lockstep (the mode whose point is speed) with two CPUs or more."""
     return lockstep and not paced and usable_cpus() >= 2
+
+
+class HostCommandPoll:
+    """The boards' reads of the host link: after each answer (`answered`), a read polls
+    for up to `HOST_COMMAND_POLL_S` before it sleeps; otherwise it just sleeps. Off
+    (``enabled`` False), every read sleeps."""
+
+    def __init__(self, enabled: bool, clock=time.monotonic):
+        self.enabled = enabled
+        self._clock = clock
+        self._until = -math.inf
+
+    def answered(self) -> None:
+        if self.enabled:
+            self._until = self._clock() + HOST_COMMAND_POLL_S
+
+    def read(self, read, size: int, deadline_s: float):
+        """``read(size, timeout_s)`` returning by ``deadline_s`` at the latest."""
+        if self._clock() < self._until:
+            return read_soon(read, size, self._until, deadline_s, self._clock)
+        return read(size, max(0.0, deadline_s - self._clock()))
 
 
 def read_soon(read, size: int, poll_until_s: float, deadline_s: float, clock=time.monotonic):

@@ -16,7 +16,6 @@ does not depend on it.
 
 from __future__ import annotations
 
-import math
 import time
 
 from protocol.can import BOARD, can_budget
@@ -24,7 +23,7 @@ from rover_hil.transport import TransportTimeout
 from rover_hil.transport.can_bus import CanTransport
 
 from .board import Board
-from .busy_wait import HOST_COMMAND_POLL_S, read_soon
+from .busy_wait import HostCommandPoll
 from .pacing import CanBusPacer
 from .slcan import SlcanAdapterBus
 
@@ -36,8 +35,7 @@ class CanEmulator:
     def __init__(self, transport: CanTransport, config, plant, *, bitrate: int, paced: bool = False,
                  busy_wait: bool = False):
         self.transport = transport
-        self.busy_wait = busy_wait  # poll for the host's next frames (firmware_sim.busy_wait)
-        self._poll_until = -math.inf
+        self._host_link = HostCommandPoll(busy_wait)
         self.bitrate = bitrate
         self.pacer = CanBusPacer(bitrate) if paced else None
         self.stop_requested = False
@@ -74,8 +72,7 @@ class CanEmulator:
             self.transport.write(frames)
         except TransportTimeout:
             self.write_drops += 1  # nobody acknowledges on the bus: the frames are gone
-        if self.busy_wait:
-            self._poll_until = time.monotonic() + HOST_COMMAND_POLL_S
+        self._host_link.answered()
 
     def run(self) -> None:
         board, transport, decoder, pacer = self.board, self.transport, self.decoder, self.pacer
@@ -98,10 +95,7 @@ class CanEmulator:
             if pacer is not None and not pacer.has_room:
                 time.sleep(timeout)
                 continue
-            if self._poll_until > now:
-                frames = read_soon(transport.read, READ_FRAMES, self._poll_until, deadline)
-            else:
-                frames = transport.read(READ_FRAMES, timeout)
+            frames = self._host_link.read(transport.read, READ_FRAMES, deadline)
             if not frames:
                 continue
             if self._mismatched():

@@ -32,7 +32,7 @@ from rover_hil.transport import (
 )
 
 from .board import Board, wire_telemetry_limit_hz
-from .busy_wait import HOST_COMMAND_POLL_S, default_busy_wait, read_soon
+from .busy_wait import HostCommandPoll, default_busy_wait
 from .config import BoardConfig
 from .pacing import RxPacer, TxPacer
 from .plant_link import PlantError, PlantLink
@@ -56,8 +56,7 @@ class Emulator:
     def __init__(self, transport: Transport, config: BoardConfig, plant, *, baud: int,
                  paced: bool, clock=time.monotonic, busy_wait: bool = False):
         self.transport = transport
-        self.busy_wait = busy_wait  # poll for the host's next command (firmware_sim.busy_wait)
-        self._poll_until = -math.inf
+        self._host_link = HostCommandPoll(busy_wait, clock)
         self._clock = clock  # the wall clock; a test steps its own
         self.baud = baud
         self.paced = paced
@@ -66,7 +65,6 @@ class Emulator:
         self.stop_requested = False
         self._line_baud_source = transport if isinstance(transport, PtyTransport) else None
         self.host_baud: int | None = None
-        self._next_line_check = 0.0
         self._line_checked_at = -math.inf
         self.baud_mismatch_bytes = 0
         self.write_drops = 0
@@ -80,12 +78,11 @@ class Emulator:
     def _mismatched(self) -> bool:
         return self.host_baud is not None and self.host_baud != self.baud
 
-    def _check_line(self, now: float, force: bool = False) -> None:
-        # On every read with data: a host that just opened the port at another baud rate
-        # must not get its first frame through.
-        if self._line_baud_source is not None and (force or now >= self._next_line_check):
+    def _check_line(self, now: float, max_age_s: float = LINE_CHECK_PERIOD_S) -> None:
+        """Look at the rate the host set on its line again if the last look is older than
+        ``max_age_s``."""
+        if self._line_baud_source is not None and now - self._line_checked_at >= max_age_s:
             self.host_baud = self._line_baud_source.line_baudrate()
-            self._next_line_check = now + LINE_CHECK_PERIOD_S
             self._line_checked_at = now
 
     def _send(self, wire: bytes) -> None:
@@ -93,8 +90,7 @@ class Emulator:
         # check period ago: a host that has just opened the port at another rate gets
         # none through, even before its first bytes arrive.
         now = self._clock()
-        if now - self._line_checked_at > LINE_CHECK_AT_SEND_S:
-            self._check_line(now, force=True)
+        self._check_line(now, LINE_CHECK_AT_SEND_S)
         if self._mismatched:
             self.baud_mismatch_bytes += len(wire)
             wire = resample(wire, self.baud, self.host_baud)
@@ -102,7 +98,7 @@ class Emulator:
             # An answer is timed from its command's arrival, a message of the boards' own
             # (telemetry, fault) from now.
             reply_at = self._reply_at
-            self.tx.push(wire, self._clock() if reply_at is None else reply_at)
+            self.tx.push(wire, now if reply_at is None else reply_at)
         else:
             self._write(wire)
 
@@ -111,8 +107,7 @@ class Emulator:
             self.transport.write(data)
         except TransportTimeout:
             self.write_drops += 1  # nobody reading a real port: the bytes are gone, as on a wire
-        if self.busy_wait:
-            self._poll_until = self._clock() + HOST_COMMAND_POLL_S
+        self._host_link.answered()
 
     def run(self) -> None:
         board, tx, rx, transport = self.board, self.tx, self.rx, self.transport
@@ -136,12 +131,12 @@ class Emulator:
             if rx is not None and not rx.has_room:
                 time.sleep(timeout)
                 data = b""
-            elif self._poll_until > now:
-                data = read_soon(transport.read, READ_SIZE, self._poll_until, deadline, monotonic)
             else:
-                data = transport.read(READ_SIZE, timeout)
+                data = self._host_link.read(transport.read, READ_SIZE, deadline)
             now = monotonic()
-            self._check_line(now, force=bool(data))
+            # On every read with data: a host that just opened the port at another baud
+            # rate must not get its first frame through.
+            self._check_line(now, 0.0 if data else LINE_CHECK_PERIOD_S)
             if not data:
                 continue
             if self._mismatched:

@@ -5,7 +5,7 @@ from __future__ import annotations
 import pytest
 
 from firmware_sim import busy_wait
-from firmware_sim.busy_wait import default_busy_wait, read_soon
+from firmware_sim.busy_wait import HostCommandPoll, default_busy_wait, read_soon
 
 
 class SteppedClock:
@@ -48,3 +48,16 @@ def test_the_boards_poll_only_in_unpaced_lockstep_with_a_cpu_to_spare(monkeypatc
                                                                        cpus, expected):
     monkeypatch.setattr(busy_wait, "usable_cpus", lambda: cpus)
     assert default_busy_wait(lockstep, paced) is expected
+
+
+@pytest.mark.parametrize("enabled", [True, False])
+def test_the_boards_poll_after_an_answer_only_when_enabled(enabled):
+    clock, calls = SteppedClock(), []
+    poll = HostCommandPoll(enabled, clock)
+    read = scripted_read(clock, {}, calls)
+    assert poll.read(read, 64, deadline_s=0.05) == b""
+    assert calls == [0.05]  # nothing answered yet: one wait, to the deadline
+    poll.answered()
+    calls.clear()
+    poll.read(read, 64, deadline_s=clock.now_s + 0.05)
+    assert (len(calls) > 1 and calls[0] == 0.0) if enabled else calls == [pytest.approx(0.05)]
