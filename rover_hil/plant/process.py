@@ -91,6 +91,11 @@ TRUTH_COLUMNS = (
     "time_s", "steps", "x_m", "velocity_m_s", "accel_m_s2", "pitch_rad", "roll_rad",
     *(f"{name}_{wheel}" for name in _TRUTH_WHEEL for wheel in WHEELS),
 )
+# 17 significant digits give back the very double (and the same text for the same bits,
+# so two identical runs give identical files), at about half the cost of repr, which
+# searches for the shortest such text; counts and flags are integers.
+_TRUTH_ROW = ",".join("%d" if name == "steps" or name.startswith("current_limited_") else "%.17g"
+                      for name in TRUTH_COLUMNS) + "\n"
 
 
 class PlantProtocolError(RuntimeError):
@@ -182,8 +187,7 @@ class PlantServer:
                        truth.current_A, limited, truth.sinkage_m, truth.sinkage_static_m,
                        truth.sinkage_kinetic_m, truth.steering_rad):
             values.extend(column.tolist())
-        # repr of a Python float is exact and stable: two identical runs give identical files.
-        self.truth_file.write(",".join(map(repr, values)) + "\n")
+        self.truth_file.write(_TRUTH_ROW % tuple(values))
 
 
 def _read_exactly(fd: int, size: int) -> bytes | None:

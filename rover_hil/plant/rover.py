@@ -178,8 +178,11 @@ def _rover_step(state, duty, steer_cmd, dt, p, tx, tzl, tzr, codes, nodes, weigh
     # Eq. (1) describes forward travel (slip held at ±1 beyond its range, where the
     # shear has saturated); backward travel is its mirror image. Near standstill the two
     # are blended smoothly in v, so the soil holds a stalled rover like stiction.
-    forward_weight = 0.5 * (1.0 + math.tanh(v / floor))
-    weight_slope = 0.5 * (1.0 - math.tanh(v / floor) ** 2) / floor  # d(forward weight)/dv
+    tanh_v = math.tanh(v / floor)
+    forward_weight = 0.5 * (1.0 + tanh_v)
+    weight_slope = 0.5 * (1.0 - tanh_v ** 2) / floor  # d(forward weight)/dv
+    sink_decay = math.exp(-dt / sink_tau)
+    steer_decay = math.exp(-dt / steer_tau)
     # Linearised implicit step in the four wheel speeds and the travel speed: the soil's
     # forces are stiff in both near standstill, where eq. (1) divides by a small speed.
     wheel_rhs = np.empty(4)
@@ -194,7 +197,7 @@ def _rover_step(state, duty, steer_cmd, dt, p, tx, tzl, tzr, codes, nodes, weigh
         dp = 0.0
         soil_torque = 0.0
         dp_w = dp_v = tq_w = tq_v = 0.0  # derivatives by ω and by v
-        branch_dp = np.zeros(2)
+        forward_dp = backward_dp = 0.0
         hs = 0.0
         sinkage_slip = 0.0
         # The static-sinkage table is built for one n; with slip sinkage n depends on s
@@ -223,7 +226,10 @@ def _rover_step(state, duty, steer_cmd, dt, p, tx, tzl, tzr, codes, nodes, weigh
                               k, kc, kphi, n, c1, c2, c3, codes[0], codes[1], codes[2],
                               codes[3], nodes, weights, snodes, sweights, theta_s,
                               shear_gain, bulldozing, n1)
-            branch_dp[direction] = sign * res[0]
+            if direction == 0:
+                forward_dp = res[0]
+            else:
+                backward_dp = -res[0]
             dp += weight * sign * res[0]
             soil_torque += weight * sign * res[1]
             # World forces are sign·f(s(sign·rω, sign·v)): the signs cancel in the slopes.
@@ -235,7 +241,7 @@ def _rover_step(state, duty, steer_cmd, dt, p, tx, tzl, tzr, codes, nodes, weigh
             tq_v += weight * res[10] * s_w
             hs = res[3]
             sinkage_slip += weight * abs(s)
-        dp_v += weight_slope * (branch_dp[0] - branch_dp[1])
+        dp_v += weight_slope * (forward_dp - backward_dp)
         # Motor: duty·V against back-EMF, current-limited, through the gear.
         volts = min(1.0, max(-1.0, duty[i])) * volts_supply
         current = (volts - ke * gear * omega) / resistance
@@ -255,8 +261,7 @@ def _rover_step(state, duty, steer_cmd, dt, p, tx, tzl, tzr, codes, nodes, weigh
         traction_by_v += dp_v
         # Kinetic sinkage: exact first-order step towards c2·|s|.
         target = c2 * sinkage_slip
-        state[_S_HK + i] = target + (state[_S_HK + i] - target) * math.exp(-dt / sink_tau)
-        steer_decay = math.exp(-dt / steer_tau)
+        state[_S_HK + i] = target + (state[_S_HK + i] - target) * sink_decay
         state[_S_STEER + i] = steer_cmd[i] + (state[_S_STEER + i] - steer_cmd[i]) * steer_decay
         base = 3
         # Report eq. (1) on the world velocities, as a host estimating slip would see it.

@@ -203,6 +203,28 @@ def _angles(theta_f, s, c1, c3, exit_mode):
 
 
 @njit(cache=True)
+def _add_node(totals, th, sigma, w, theta_f, sin_f, velocity_ratio, ratio_slope, r_shear,
+              cohesion_Pa, tan_phi, k, shear_gain):
+    """Adds one quadrature node's share of eqs. (3)–(5) and of their slip slopes into
+    ``totals`` (vertical force, drawbar pull, shear, and the slopes of the last two)."""
+    sin_th = math.sin(th)
+    cos_th = math.cos(th)
+    j = r_shear * ((theta_f - th) - velocity_ratio * (sin_f - sin_th))
+    strength = cohesion_Pa + sigma * tan_phi
+    decay = math.exp(-abs(j) / k)
+    tau = strength * (1.0 - decay)
+    if j < 0.0:
+        tau = -tau
+    tau_slope = strength * decay / k * (-r_shear * ratio_slope * (sin_f - sin_th))
+    tau_g = tau * shear_gain
+    totals[0] += w * (sigma * cos_th + tau_g * sin_th)
+    totals[1] += w * (tau_g * cos_th - sigma * sin_th)
+    totals[2] += w * tau
+    totals[3] += w * tau_slope * cos_th
+    totals[4] += w * tau_slope
+
+
+@njit(cache=True)
 def contact_forces(
     s, theta_f, theta_r, theta_m, r, b, r_shear, cohesion_Pa, tan_phi, k, bekker, n,
     rear_mode, nodes, weights, shear_gain=1.0,
@@ -224,47 +246,30 @@ def contact_forces(
     cos_f = math.cos(theta_f)
     sin_f = math.sin(theta_f)
     bekker_rn = bekker * r**n
-    normal_z = 0.0
-    drawbar = 0.0
-    shear = 0.0
-    drawbar_slope = 0.0
-    shear_slope = 0.0
-    for segment in range(2):
-        if segment == 0:
-            a, z = theta_m, theta_f
-        else:
-            a, z = theta_r, theta_m
-        half = 0.5 * (z - a)
-        if half == 0.0:
+    front_mid, front_half = 0.5 * (theta_f + theta_m), 0.5 * (theta_f - theta_m)
+    rear_mid, rear_half = 0.5 * (theta_m + theta_r), 0.5 * (theta_m - theta_r)
+    totals = np.zeros(5)
+    last = nodes.size - 1
+    for i in range(nodes.size):
+        th = front_mid + front_half * nodes[i]
+        depth = math.cos(th) - cos_f
+        sigma = bekker_rn * depth**n if depth > 0.0 else 0.0
+        if front_half != 0.0:
+            _add_node(totals, th, sigma, front_half * weights[i], theta_f, sin_f,
+                      velocity_ratio, ratio_slope, r_shear, cohesion_Pa, tan_phi, k, shear_gain)
+        if rear_half == 0.0:
             continue
-        mid = 0.5 * (z + a)
-        rear_span = theta_m - theta_r
-        for i in range(nodes.size):
-            th = mid + half * nodes[i]
-            w = half * weights[i]
-            if segment == 0:
-                th_equiv = th
-            elif rear_mode == 0:
-                th_equiv = theta_f - (th - theta_r) / rear_span * (theta_f - theta_m)
-            else:
-                th_equiv = 2.0 * theta_m - th
-            depth = math.cos(th_equiv) - cos_f
+        # The rear node that sees this σ: Wong–Reece maps the rear piece linearly onto the
+        # front one, which with symmetric nodes sends rear node N−1−i to front node i.
+        # The mirror reading reflects about θm instead and needs its own σ.
+        j = last - i
+        th_rear = rear_mid + rear_half * nodes[j]
+        if rear_mode != 0:
+            depth = math.cos(2.0 * theta_m - th_rear) - cos_f
             sigma = bekker_rn * depth**n if depth > 0.0 else 0.0
-            sin_th = math.sin(th)
-            cos_th = math.cos(th)
-            j = r_shear * ((theta_f - th) - velocity_ratio * (sin_f - sin_th))
-            strength = cohesion_Pa + sigma * tan_phi
-            decay = math.exp(-abs(j) / k)
-            tau = strength * (1.0 - decay)
-            if j < 0.0:
-                tau = -tau
-            tau_slope = strength * decay / k * (-r_shear * ratio_slope * (sin_f - sin_th))
-            tau_g = tau * shear_gain
-            normal_z += w * (sigma * cos_th + tau_g * sin_th)
-            drawbar += w * (tau_g * cos_th - sigma * sin_th)
-            shear += w * tau
-            drawbar_slope += w * tau_slope * cos_th
-            shear_slope += w * tau_slope
+        _add_node(totals, th_rear, sigma, rear_half * weights[j], theta_f, sin_f,
+                  velocity_ratio, ratio_slope, r_shear, cohesion_Pa, tan_phi, k, shear_gain)
+    normal_z, drawbar, shear, drawbar_slope, shear_slope = totals
     gain2 = shear_gain * shear_gain
     return (r * b * normal_z, r * b * drawbar, r * r * b * shear * gain2,
             r * b * drawbar_slope * shear_gain, r * r * b * shear_slope * gain2)

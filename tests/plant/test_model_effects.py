@@ -35,6 +35,7 @@ from rover_hil.plant.wheel_soil import (
 from .test_rover import assert_comes_to_rest_without_duty
 
 REFERENCE = Path(__file__).with_name("data") / "rover_before_effects.json"
+LATEST = Path(__file__).with_name("data") / "rover_latest.json"
 
 SINGLE = [("grouser", 0.02), ("bulldozing", 4e5), ("slip_sinkage", 0.4), ("exit_angle", 0.3)]
 COMBINATIONS = [
@@ -188,19 +189,35 @@ def _reference_runs():
     return runs
 
 
-def test_without_effects_the_plant_is_bit_for_bit_what_it_was():
+def _same_platform(recorded: dict) -> bool:
+    return (recorded["machine"] == platform.machine() and recorded["numpy"] == np.__version__
+            and recorded["numba"] == numba.__version__)
+
+
+def test_without_effects_the_plant_is_what_it_was_before_effects():
+    """Same numbers as the plant before it took model effects (the quadrature has since
+    been reordered, which moves the last bits: 3e-12 at most)."""
     expected = json.loads(REFERENCE.read_text())
-    recorded = expected.pop("recorded_with")
+    expected.pop("recorded_with")
     got = _reference_runs()
-    same_platform = (recorded["machine"] == platform.machine()
-                     and recorded["numpy"] == np.__version__
-                     and recorded["numba"] == numba.__version__)
     for name, rows in expected.items():
-        if same_platform:
-            assert got[name] == rows, name  # exact: every float equal
-        else:  # another libm or compiler may round differently; still the same numbers
-            np.testing.assert_allclose(np.array(got[name]), np.array(rows), rtol=1e-10,
-                                       atol=1e-12, err_msg=name)
+        np.testing.assert_allclose(np.array(got[name]), np.array(rows), rtol=1e-10,
+                                   atol=1e-12, err_msg=name)
+
+
+def test_the_plant_is_bit_for_bit_what_it_was():
+    """Exact on the platform the reference was recorded on: a change that moves any bit
+    of the physics shows here first (re-record it with
+    ``python -m tests.plant.test_model_effects`` only for a change meant to)."""
+    expected = json.loads(LATEST.read_text())
+    recorded = expected.pop("recorded_with")
+    if not _same_platform(recorded):
+        pytest.skip(f"reference recorded with numpy {recorded['numpy']}, numba "
+                    f"{recorded['numba']} on {recorded['machine']}: another libm or compiler "
+                    "may round differently (the test above still holds it to 1e-10)")
+    got = _reference_runs()
+    for name, rows in expected.items():
+        assert got[name] == rows, name  # every float equal
 
 
 def test_effects_at_their_neutral_values_change_no_bit():
@@ -312,3 +329,18 @@ def test_a_model_file_the_plant_cannot_run_is_one_sentence(tmp_path, case):
     message = str(info.value)
     assert "\n" not in message and message.startswith(str(path))
     assert math.isfinite(len(message))
+
+
+if __name__ == "__main__":
+    import subprocess
+    import sys
+
+    commit = subprocess.run(["git", "rev-parse", "--short", "HEAD"], capture_output=True,
+                            text=True, check=True).stdout.strip()
+    note = sys.argv[1] if len(sys.argv) > 1 else "working tree"
+    LATEST.write_text(json.dumps({
+        "recorded_with": {"machine": platform.machine(), "python": platform.python_version(),
+                          "numpy": np.__version__, "numba": numba.__version__,
+                          "code": f"git {commit}: {note}"},
+        **_reference_runs()}) + "\n")
+    print(f"wrote {LATEST}")
