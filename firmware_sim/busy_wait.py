@@ -12,6 +12,10 @@ about a third faster once the boards polled). So in that mode the boards poll:
 
 Each poll is bounded; past it the boards sleep as before. Polling needs a CPU of its own,
 so by default it is on only in unpaced lockstep where this process may use two or more.
+Between polls the boards yield the CPU (`give_way`): the kernel thread that moves a pty's
+bytes, and the plant, are often queued on the polling CPU, and a poller that does not yield
+keeps them waiting for the rest of its time slice, up to the whole poll (seen with
+``perf sched timehist``: 1 ms stalls of that kernel thread, gone once the poller yields).
 """
 
 from __future__ import annotations
@@ -22,6 +26,11 @@ import time
 
 PLANT_REPLY_POLL_S = 0.002
 HOST_COMMAND_POLL_S = 0.001
+
+
+def give_way() -> None:
+    """Let any task that is ready to run on this CPU have it before the next poll."""
+    os.sched_yield()
 
 
 def usable_cpus() -> int:
@@ -63,4 +72,5 @@ def read_soon(read, size: int, poll_until_s: float, deadline_s: float, clock=tim
         data = read(size, 0.0)
         if data:
             return data
+        give_way()
     return read(size, max(0.0, deadline_s - clock()))

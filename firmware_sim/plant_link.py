@@ -27,7 +27,7 @@ from rover_hil.plant.process import (
     PlantSample,
 )
 
-from .busy_wait import PLANT_REPLY_POLL_S
+from .busy_wait import PLANT_REPLY_POLL_S, give_way
 
 
 class PlantError(RuntimeError):
@@ -119,6 +119,8 @@ class PlantLink:
                 except BlockingIOError:
                     if time.monotonic() >= poll_until:
                         select.select([self._out], [], [])
+                    else:
+                        give_way()  # the plant may be queued on this very CPU
                     continue
                 if n == 0:
                     raise self._failure("closed its channel")

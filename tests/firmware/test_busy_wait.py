@@ -34,6 +34,21 @@ def test_an_answer_that_comes_while_polling_is_taken_without_sleeping():
     assert calls == [0.0, 0.0, 0.0]
 
 
+def test_between_polls_the_cpu_is_offered_to_other_tasks(monkeypatch):
+    """A poller that keeps its CPU holds up whatever the kernel queued behind it there
+    (the thread that moves the pty's bytes, the plant): it yields after each empty poll."""
+    clock, calls, log = SteppedClock(), [], []
+    read = scripted_read(clock, {4: b"reply"}, calls)
+
+    def traced_read(size, timeout_s):
+        log.append("poll")
+        return read(size, timeout_s)
+
+    monkeypatch.setattr(busy_wait, "give_way", lambda: log.append("yield"))
+    assert read_soon(traced_read, 64, poll_until_s=1e-3, deadline_s=0.05, clock=clock) == b"reply"
+    assert log == ["poll", "yield"] * 3 + ["poll"]
+
+
 def test_past_the_poll_it_waits_until_the_deadline():
     clock, calls = SteppedClock(), []
     read = scripted_read(clock, {}, calls)
