@@ -17,7 +17,8 @@ of these:
   over the run and from the median exchange.
 
 The bare board waits as the emulated boards do by default (`firmware_sim.busy_wait`):
-polling in unpaced lockstep where two CPUs are usable, sleeping otherwise.
+polling in unpaced lockstep where two CPUs are usable (yielding the CPU between polls),
+sleeping otherwise.
 """
 
 from __future__ import annotations
@@ -89,6 +90,8 @@ def read(fd, size, poll_s):
         except BlockingIOError:
             if time.monotonic() >= until:
                 select.select([fd], [], [])
+            else:
+                os.sched_yield()  # as firmware_sim.busy_wait.give_way
             continue
         if not data:
             sys.exit(0)
