@@ -61,6 +61,8 @@ STATIC_SINKAGE_MODES = ("printed", "projected")
 
 QUADRATURE_NODES = 16
 _GL_NODES, _GL_WEIGHTS = np.polynomial.legendre.leggauss(QUADRATURE_NODES)
+# contact_forces pairs node i with node N−1−i: numpy makes the nodes exactly symmetric.
+assert np.array_equal(_GL_NODES, -_GL_NODES[::-1]) and np.array_equal(_GL_WEIGHTS, _GL_WEIGHTS[::-1])
 # Static sinkage integrand (cos θ − cos θs)^n on [0, θs]: one smooth piece.
 _GL_STATIC_NODES, _GL_STATIC_WEIGHTS = np.polynomial.legendre.leggauss(24)
 
@@ -232,6 +234,9 @@ def contact_forces(
     """Eqs. (2)–(6): vertical force, drawbar pull and torque for given contact angles,
     and the slip derivatives of drawbar pull and torque through the shear displacement
     (the rover's implicit step needs them; the smaller term through θm is left out).
+
+    ``nodes``, ``weights``: Gauss–Legendre on [−1, 1], symmetric about 0 (the rear piece
+    reuses the front piece's σ node by node).
 
     ``shear_gain`` g = r_s/r scales the shear integrals as the ``grouser`` effect does
     (Ding et al. 2011): τ·g in eqs. (3) and (4), g² on the torque (5) and likewise on the
