@@ -31,7 +31,8 @@ the heading. The plant is planar (no yaw, no pitch dynamics beyond the terrain):
 rates come from the change of pitch and roll over each request's steps.
 
 Truth log (``--truth-log``): CSV, one row per request that advanced the plant (and one at
-t = 0), written after the response so that it costs the control loop nothing. Columns:
+t = 0), written after the response, and after yielding the CPU to whoever was waiting for
+it, so that it costs the control loop nothing. Columns:
 ``TRUTH_COLUMNS``; wheel columns end in the wheel (fl, fr, rl, rr).
 
 Wheel model (``--model``): a ``model.json`` written by ``rover-hil discrepancy --out``
@@ -222,6 +223,9 @@ def serve(server: PlantServer, in_fd: int, out_fd: int) -> None:
         if op != OP_STEP:
             raise PlantProtocolError(f"unknown request op {op}")
         _write_all(out_fd, server.step(n_steps, values[:4], values[4:]))
+        # The boards, waiting for this reply, may be queued on this very CPU: they go
+        # first, the truth row is written when they have moved on.
+        os.sched_yield()
         server.log_last_step()
 
 

@@ -99,3 +99,36 @@ def test_body_rates_follow_the_right_hand_axes():
     # A nose-up pitch rate is a negative rate about y (y to the left).
     assert body_rates(0.3, 0.0, 0.0) == pytest.approx((0.0, -0.3, 0.0))
     assert body_rates(0.0, 0.2, 0.0) == pytest.approx((0.2, 0.0, 0.0))
+
+
+def test_the_plant_gives_up_its_cpu_after_each_reply_before_it_logs_truth(monkeypatch):
+    """The boards wait for the reply, the truth row does not: on a shared CPU the plant
+    lets whoever is queued there (the boards) run before it writes the row."""
+    import io
+    import os
+
+    from rover_hil.plant import process
+
+    events = []
+
+    class Truth(io.StringIO):
+        def write(self, text):
+            events.append("truth")
+            return super().write(text)
+
+    write_all = process._write_all
+    monkeypatch.setattr(process, "_write_all", lambda fd, data: (events.append("reply"),
+                                                                  write_all(fd, data)))
+    monkeypatch.setattr(process.os, "sched_yield", lambda: events.append("yield"))
+    server = process.PlantServer(process.build_rover("flat", "bogie", 1e-3), Truth())
+    requests_r, requests_w = os.pipe()
+    replies_r, replies_w = os.pipe()
+    os.write(requests_w, REQUEST.pack(process.OP_STEP, 10, *DUTY, *STEER) * 2)
+    os.close(requests_w)  # end of file after the two requests
+    events.clear()
+    try:
+        process.serve(server, requests_r, replies_w)
+    finally:
+        for fd in (requests_r, replies_r, replies_w):
+            os.close(fd)
+    assert events == ["reply"] + ["reply", "yield", "truth"] * 2  # hello, then each request
