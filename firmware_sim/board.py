@@ -81,26 +81,18 @@ _FROM_BOARD_ONLY = frozenset(("IDENTIFY_RESPONSE", "TELEMETRY", "FAULT"))
 
 
 
-def _range(name: str) -> tuple[float, float]:
-    return next(f.range for f in MESSAGES["TELEMETRY"].fields if f.name == name)
-
-
-# The firmware clamps to what the wire can carry (the codec rejects anything beyond).
-_OMEGA_RANGE = _range(OMEGA_FIELDS[0])
-_ANGLE_RANGE = _range(STEER_ANGLE_FIELDS[0])
-_ACCEL_RANGE = _range(ACCEL_FIELDS[0])
-_GYRO_RANGE = _range(GYRO_FIELDS[0])
-_INCLINE_RANGE = _range("incline_pitch_rad")
-_CURRENT_RANGE = _range(CURRENT_FIELDS[0])
-_VELOCITY_RANGE = _range("external_velocity_m_s")
+# The measured TELEMETRY fields, in the order `telemetry_fields` lists the sensor models'
+# values, with the range the wire carries for each: the firmware clamps to it (the codec
+# rejects anything beyond).
+_MEASURED_FIELDS = (*OMEGA_FIELDS, *STEER_ANGLE_FIELDS, *ACCEL_FIELDS, *GYRO_FIELDS,
+                    "incline_pitch_rad", "incline_roll_rad", *CURRENT_FIELDS,
+                    "external_velocity_m_s")
+_FIELD_RANGES = {f.name: f.range for f in MESSAGES["TELEMETRY"].fields}
+_MEASURED_LOW = tuple(_FIELD_RANGES[name][0] for name in _MEASURED_FIELDS)
+_MEASURED_HIGH = tuple(_FIELD_RANGES[name][1] for name in _MEASURED_FIELDS)
 
 
 _EXTERNAL_VELOCITY_FLAGS = int(ExternalVelocityFlags.VALID | ExternalVelocityFlags.SIMULATED)
-
-
-def _clipped(values, bounds: tuple[float, float]) -> list[float]:
-    low, high = bounds
-    return [min(high, max(low, v)) for v in values]
 
 
 def wire_time(time_s: float) -> float:
@@ -379,20 +371,20 @@ class Board:
     def telemetry_fields(self) -> dict[str, float | int]:
         sample = self.plant.sample
         m = self.sensors.sample(sample)
-        base = int(DriverStatus.WATCHDOG) if self.watchdog.latched else int(DriverStatus.ENABLED)
-        limited = int(DriverStatus.CURRENT_LIMITED)
-        fields: dict[str, float | int] = {"cycle": self.last_cycle, "time_s": wire_time(m["time_s"])}
+        measured = (*m["omega_rad_s"], *m["steer_rad"], *m["accel_m_s2"], *m["gyro_rad_s"],
+                    *m["incline_rad"], *m["current_A"], m["velocity_m_s"])
+        # Comparisons, not min/max calls: this runs 25 times a cycle (NaN clamps to low).
+        fields: dict[str, float | int] = dict(zip(_MEASURED_FIELDS, [
+            v if low <= v <= high else (high if v > high else low)
+            for v, low, high in zip(measured, _MEASURED_LOW, _MEASURED_HIGH, strict=True)],
+            strict=True))
+        fields["cycle"] = self.last_cycle
+        fields["time_s"] = wire_time(m["time_s"])
         fields.update(zip(ENCODER_COUNT_FIELDS, map(wrap_i32, m["encoder_count"]), strict=True))
-        fields.update(zip(OMEGA_FIELDS, _clipped(m["omega_rad_s"], _OMEGA_RANGE), strict=True))
-        fields.update(zip(STEER_ANGLE_FIELDS, _clipped(m["steer_rad"], _ANGLE_RANGE), strict=True))
-        fields.update(zip(ACCEL_FIELDS, _clipped(m["accel_m_s2"], _ACCEL_RANGE), strict=True))
-        fields.update(zip(GYRO_FIELDS, _clipped(m["gyro_rad_s"], _GYRO_RANGE), strict=True))
-        fields["incline_pitch_rad"], fields["incline_roll_rad"] = _clipped(m["incline_rad"],
-                                                                           _INCLINE_RANGE)
-        fields.update(zip(DRIVER_STATUS_FIELDS, (base | limited if flag else base
-                                    for flag in sample.current_limited), strict=True))
-        fields.update(zip(CURRENT_FIELDS, _clipped(m["current_A"], _CURRENT_RANGE), strict=True))
-        fields["external_velocity_m_s"] = _clipped((m["velocity_m_s"],), _VELOCITY_RANGE)[0]
+        base = int(DriverStatus.WATCHDOG) if self.watchdog.latched else int(DriverStatus.ENABLED)
+        limited = base | int(DriverStatus.CURRENT_LIMITED)
+        fields.update(zip(DRIVER_STATUS_FIELDS, [limited if flag else base
+                                                 for flag in sample.current_limited], strict=True))
         fields["external_velocity_flags"] = _EXTERNAL_VELOCITY_FLAGS
         return fields
 
