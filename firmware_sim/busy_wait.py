@@ -12,6 +12,10 @@ about a third faster once the boards polled). So in that mode the boards poll:
 
 Each poll is bounded; past it the boards sleep as before. Polling needs a CPU of its own,
 so by default it is on only in unpaced lockstep where this process may use two or more.
+While they poll, the boards and their plant keep to one CPU (`keep_to_one_cpu`): the two
+hand over strictly in turn (the boards poll while the plant steps), and the plant, woken
+on the CPU where the host works, would wait for the host's log writing there (seen with
+``perf sched timehist``); the host then has the other CPU to itself.
 Between polls the boards yield the CPU (`give_way`): the kernel thread that moves a pty's
 bytes, and the plant, are often queued on the polling CPU, and a poller that does not yield
 keeps them waiting for the rest of its time slice, up to the whole poll (seen with
@@ -31,6 +35,16 @@ HOST_COMMAND_POLL_S = 0.001
 def give_way() -> None:
     """Let any task that is ready to run on this CPU have it before the next poll."""
     os.sched_yield()
+
+
+def keep_to_one_cpu() -> int | None:
+    """Bind this process, and the processes it starts from now on, to the last CPU it may
+    use; returns that CPU (None where the system cannot bind)."""
+    if not hasattr(os, "sched_setaffinity"):
+        return None
+    cpu = max(os.sched_getaffinity(0))
+    os.sched_setaffinity(0, {cpu})
+    return cpu
 
 
 def usable_cpus() -> int:

@@ -54,9 +54,9 @@ from .emulator import EmulatorError, ServeOptions, serve
               show_default=True, help="Power-up watchdog timeout (s); CONFIGURE sets it.")
 @click.option("--busy-wait/--no-busy-wait", default=None,
               help="Poll instead of sleeping while an answer is due within 2 ms (the plant's "
-                   "reply, the host's next command): a faster loop for a CPU's worth of "
-                   "polling. Default: on in lockstep without pacing, where two or more CPUs "
-                   "are usable.")
+                   "reply, the host's next command), the boards and the plant kept to one "
+                   "CPU: a faster loop for a CPU's worth of polling. Default: on in lockstep "
+                   "without pacing, where two or more CPUs are usable.")
 @click.option("--response-time", type=click.FloatRange(min=0.0, max=1.0),
               default=BoardConfig.response_time_s, show_default=True,
               help="Paced: the firmware's time (s) from a command's last byte to its answer's "

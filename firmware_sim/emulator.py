@@ -32,7 +32,7 @@ from rover_hil.transport import (
 )
 
 from .board import Board, wire_telemetry_limit_hz
-from .busy_wait import HostCommandPoll, default_busy_wait
+from .busy_wait import HostCommandPoll, default_busy_wait, keep_to_one_cpu
 from .config import BoardConfig
 from .pacing import RxPacer, TxPacer
 from .plant_link import PlantError, PlantLink
@@ -248,6 +248,8 @@ def serve(config: BoardConfig, options: ServeOptions, announce=print) -> dict:
             paced = False if options.pace is None else options.pace
         busy_wait = (default_busy_wait(config.time_mode == "lockstep", paced)
                      if options.busy_wait is None else options.busy_wait)
+        # Before the plant starts, so that it shares the boards' CPU (busy_wait explains).
+        cpu = keep_to_one_cpu() if busy_wait else None
         plant = PlantLink(terrain=options.terrain, suspension=options.suspension,
                           dt_s=options.plant_dt_s, truth_log=options.truth_log,
                           model=options.model, busy_wait=busy_wait)
@@ -266,12 +268,13 @@ def serve(config: BoardConfig, options: ServeOptions, announce=print) -> dict:
             port = transport.slave_path if isinstance(transport, PtyTransport) else options.port
             where, rate = port, f"{options.baud} baud"
         info = {"port": port, "link": options.link, "pid": os.getpid(), "plant_pid": plant.pid,
-                "baud": options.baud, "paced": paced, "busy_wait": busy_wait,
+                "baud": options.baud, "paced": paced, "busy_wait": busy_wait, "cpu": cpu,
                 "time_mode": config.time_mode,
                 "seed": config.seed, "terrain": options.terrain, "truth_log": options.truth_log,
                 "model": options.model, "wheel_model": model_line, **reach}
         announce(f"rover-hil boards listening on {where} ({config.time_mode}, {rate}, "
-                 f"{'paced' if paced else 'unpaced'}{', busy-wait' if busy_wait else ''}, "
+                 f"{'paced' if paced else 'unpaced'}"
+                 f"{'' if not busy_wait else ', busy-wait' if cpu is None else f', busy-wait on CPU {cpu}'}, "
                  f"terrain {options.terrain}, "
                  f"seed {config.seed}; plant pid {plant.pid}, {model_line})")
         # Running before the ready file exists: whoever reads it may signal at once, and

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import os
 from collections import Counter
 
 import pytest
@@ -26,6 +27,11 @@ def _drive(port: str, log, *extra: str) -> dict:
 def test_a_closed_loop_runs_and_its_log_accounts_for_every_frame(emulator, tmp_path):
     board = emulator(lockstep=True)
     assert board.info["busy_wait"] == (usable_cpus() >= 2)  # the default in unpaced lockstep
+    if board.info["busy_wait"] and hasattr(os, "sched_getaffinity"):
+        # Polling boards keep their plant on their own CPU, and only that one.
+        cpu = board.info["cpu"]
+        assert os.sched_getaffinity(board.info["pid"]) == {cpu}
+        assert os.sched_getaffinity(board.info["plant_pid"]) == {cpu}
     log = tmp_path / "link.csv"
     summary = _drive(board.port, log, "--duration", "2", "--controller", "speed")
     board_stats = (board.stop(), board.stats())[1]["board"]
@@ -84,7 +90,9 @@ def test_a_lockstep_run_with_a_seed_gives_the_same_log_twice(emulator, tmp_path)
 
 def test_realtime_streaming_loop_runs_with_pacing(emulator, tmp_path):
     board = emulator(lockstep=False, pace=True)
-    assert not board.info["busy_wait"]
+    assert not board.info["busy_wait"] and board.info["cpu"] is None
+    if hasattr(os, "sched_getaffinity"):  # a sleeping board is left where the system puts it
+        assert os.sched_getaffinity(board.info["plant_pid"]) == os.sched_getaffinity(0)
     log = tmp_path / "stream.csv"
     summary = _drive(board.port, log, "--duration", "1.5", "--rate", "50")
     rows = read_log(log)
