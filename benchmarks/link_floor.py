@@ -17,8 +17,8 @@ of these:
   over the run and from the median exchange.
 
 The bare board waits as the emulated boards do by default (`firmware_sim.busy_wait`):
-polling in unpaced lockstep where two CPUs are usable (yielding the CPU between polls),
-sleeping otherwise.
+polling in unpaced lockstep where two CPUs are usable (yielding the CPU between polls, on
+one CPU with its plant), sleeping otherwise.
 """
 
 from __future__ import annotations
@@ -141,6 +141,10 @@ def exchanges(seconds: float, paced: bool) -> dict:
                     pass_fds=(master, plant_in_w, plant_out_r))
     for fd in (master, plant_in_r, plant_in_w, plant_out_r, plant_out_w):
         os.close(fd)
+    if polls[0] and hasattr(os, "sched_setaffinity"):  # polling boards share their plant's CPU
+        cpu = {max(os.sched_getaffinity(0))}
+        for child in (board, plant):
+            os.sched_setaffinity(child.pid, cpu)
     command = bytes(SET_DUTY_BYTES)
     sent = []
     try:
