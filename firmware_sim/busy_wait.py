@@ -16,10 +16,11 @@ While they poll, the boards and their plant keep to one CPU (`keep_to_one_cpu`):
 hand over strictly in turn (the boards poll while the plant steps), and the plant, woken
 on the CPU where the host works, would wait for the host's log writing there (seen with
 ``perf sched timehist``); the host then has the other CPU to itself.
-Between polls the boards yield the CPU (`give_way`): the kernel thread that moves a pty's
-bytes, and the plant, are often queued on the polling CPU, and a poller that does not yield
-keeps them waiting for the rest of its time slice, up to the whole poll (seen with
-``perf sched timehist``: 1 ms stalls of that kernel thread, gone once the poller yields).
+Between polls the boards yield the CPU (`rover_hil.transport.polling.give_way`, shared with
+the host station): the kernel thread that moves a pty's bytes, and the plant, are often
+queued on the polling CPU, and a poller that does not yield keeps them waiting for the rest
+of its time slice, up to the whole poll (seen with ``perf sched timehist``: 1 ms stalls of
+that kernel thread, gone once the poller yields).
 """
 
 from __future__ import annotations
@@ -28,13 +29,13 @@ import math
 import os
 import time
 
+from rover_hil.transport.polling import give_way, read_soon, usable_cpus
+
+__all__ = ["HOST_COMMAND_POLL_S", "PLANT_REPLY_POLL_S", "HostCommandPoll", "default_busy_wait",
+           "give_way", "keep_to_one_cpu", "read_soon", "usable_cpus"]
+
 PLANT_REPLY_POLL_S = 0.002
 HOST_COMMAND_POLL_S = 0.001
-
-
-def give_way() -> None:
-    """Let any task that is ready to run on this CPU have it before the next poll."""
-    os.sched_yield()
 
 
 def keep_to_one_cpu() -> int | None:
@@ -45,12 +46,6 @@ def keep_to_one_cpu() -> int | None:
     cpu = max(os.sched_getaffinity(0))
     os.sched_setaffinity(0, {cpu})
     return cpu
-
-
-def usable_cpus() -> int:
-    if hasattr(os, "sched_getaffinity"):
-        return len(os.sched_getaffinity(0))
-    return os.cpu_count() or 1
 
 
 def default_busy_wait(lockstep: bool, paced: bool) -> bool:
@@ -77,14 +72,3 @@ class HostCommandPoll:
         if self._clock() < self._until:
             return read_soon(read, size, self._until, deadline_s, self._clock)
         return read(size, max(0.0, deadline_s - self._clock()))
-
-
-def read_soon(read, size: int, poll_until_s: float, deadline_s: float, clock=time.monotonic):
-    """``read(size, timeout_s)`` that polls (timeout 0) until ``poll_until_s`` and then waits
-    until ``deadline_s`` (times on ``clock``)."""
-    while clock() < poll_until_s:
-        data = read(size, 0.0)
-        if data:
-            return data
-        give_way()
-    return read(size, max(0.0, deadline_s - clock()))

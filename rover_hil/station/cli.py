@@ -266,13 +266,18 @@ def _station_config(**kwargs):
               show_default=True, help="Resend the command after this long without telemetry (s).")
 @click.option("--on-fault", type=click.Choice(("stop", "reconfigure")), default="stop",
               show_default=True, help="On a board FAULT: stop the run, or clear it and go on.")
+@click.option("--busy-wait/--no-busy-wait", default=None,
+              help="With --rate 0, poll for each reply for up to 2 ms before sleeping, as "
+                   "the boards do. Default: while replies come within that, where two or "
+                   "more CPUs are usable (emulated boards in unpaced lockstep, not a real "
+                   "board at 115200 baud).")
 @click.option("--log", "log_path", type=click.Path(dir_okay=False, path_type=Path), default=None,
               help="CSV log of every frame (columns below).")
 @can_bus_options
 @click.option("--json", "as_json", is_flag=True, help="Print the summary as JSON.")
 def drive(link, port, ready_file, ready_timeout, baud, controller, controller_options, scenario_name,
           slip_target, velocity_source, duration, telemetry_rate, watchdog, connect_timeout,
-          reply_timeout, on_fault, log_path, as_json, **can_kwargs):
+          reply_timeout, on_fault, busy_wait, log_path, as_json, **can_kwargs):
     """The host station against the boards on PORT or a CAN bus, emulated or real.
 
     Handshake (IDENTIFY, CONFIGURE), then one SET_DUTY per TELEMETRY from the chosen
@@ -309,7 +314,7 @@ def drive(link, port, ready_file, ready_timeout, baud, controller, controller_op
     config = _station_config(telemetry_rate_hz=telemetry_rate, watchdog_timeout_s=watchdog,
                              connect_timeout_s=connect_timeout, reply_timeout_s=reply_timeout,
                              give_up_s=max(5.0, 4 * reply_timeout),
-                             on_fault=on_fault)
+                             on_fault=on_fault, busy_wait=busy_wait)
     summary = run_station(spec, controller=chosen, duration_s=duration, log_path=log_path,
                           station_config=config, progress=show_progress)
     if as_json:

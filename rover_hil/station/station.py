@@ -50,12 +50,17 @@ from protocol import (
 
 from ..control import Controller, Observation
 from ..transport import Transport, TransportError
+from ..transport.polling import read_soon, usable_cpus
 from .recorder import Recorder
 
 READ_SIZE = 4096
 # Reads wait at most this long, always the same: changing a pyserial timeout reconfigures
 # the port (a tcsetattr per call), which would cost the control loop more than it waits.
 POLL_S = 0.02
+# With telemetry rate 0 the reply to each command is polled for (up to this long) while
+# replies keep coming within it, as from emulated boards in unpaced lockstep: sleeping and
+# being woken costs such a loop more than its own work (rover_hil.transport.polling).
+REPLY_POLL_S = 0.002
 _TIME_WRAP_S = (1 << 32) / 100_000  # TELEMETRY time_s is a u32 of 10 µs ticks
 
 
@@ -104,6 +109,9 @@ class StationConfig:
     reply_timeout_s: float = 0.5
     give_up_s: float = 5.0
     on_fault: str = "stop"  # or "reconfigure": clear the latched fault and carry on
+    # Poll for replies (see REPLY_POLL_S): None, while they come that fast and two CPUs
+    # are usable; True, always; False, never.
+    busy_wait: bool | None = None
     steering_rad: tuple[float, float, float, float] = (0.0, 0.0, 0.0, 0.0)
 
     def __post_init__(self):
@@ -155,6 +163,9 @@ class Station:
         self._wall_end: float | None = None
         self._last_duties = np.zeros(4)
         self._steering = tuple(float(s) for s in config.steering_rad)
+        self._sent_at = 0.0
+        self._reply_poll_s = 0.0
+        self.reply_polls = 0  # replies waited for by polling
 
     # ---- low level -----------------------------------------------------------------------
 
@@ -171,9 +182,13 @@ class Station:
         self.seq = (seq + 1) & 0xFFFF
         return seq
 
-    def _read(self, timeout_s: float) -> list:
+    def _read(self, timeout_s: float, poll_s: float = 0.0) -> list:
         try:
-            data = self.transport.read(READ_SIZE, timeout_s)
+            if poll_s > 0.0:
+                now = time.monotonic()
+                data = read_soon(self.transport.read, READ_SIZE, now + poll_s, now + timeout_s)
+            else:
+                data = self.transport.read(READ_SIZE, timeout_s)
         except TransportError as exc:
             raise StationError(str(exc)) from None
         return self.recorder.receive(data)
@@ -184,6 +199,7 @@ class Station:
         fields.update(zip(DUTY_FIELDS, duties, strict=True))
         fields.update(zip(STEER_SETPOINT_FIELDS, self._steering, strict=True))
         self._send("SET_DUTY", fields, diagnostics)
+        self._sent_at = time.monotonic()
 
     # ---- start-up ------------------------------------------------------------------------
 
@@ -290,6 +306,10 @@ class Station:
             raise ValueError("give a positive duration or max_cycles")
         config, recorder, controller = self.config, self.recorder, self.controller
         lockstep_replies = config.telemetry_rate_hz == 0
+        # Polled from the first reply on, while each came within the poll (auto).
+        may_poll = lockstep_replies and (config.busy_wait if config.busy_wait is not None
+                                         else usable_cpus() >= 2)
+        self._reply_poll_s = REPLY_POLL_S if may_poll else 0.0
         controller.reset()
         self._set_duty(self._last_duties)  # start the exchange (answered with rate 0)
         recorder.flush()
@@ -297,7 +317,7 @@ class Station:
         reply_deadline = last_progress + config.reply_timeout_s
         try:
             while True:
-                frames = self._read(POLL_S)
+                frames = self._read(POLL_S, self._reply_poll_s)
                 latest = None
                 for frame in frames:
                     kind = frame.msg_type
@@ -321,6 +341,11 @@ class Station:
                         reply_deadline = last_progress + config.reply_timeout_s
                         break
                 if latest is not None:
+                    if self._reply_poll_s:
+                        self.reply_polls += 1
+                    if may_poll and config.busy_wait is None:
+                        came_in_s = time.monotonic() - self._sent_at
+                        self._reply_poll_s = REPLY_POLL_S if came_in_s <= REPLY_POLL_S else 0.0
                     time_s = self._board_time(latest.fields["time_s"])
                     if self.first_time_s is None:
                         self.first_time_s = time_s
@@ -442,6 +467,7 @@ class Station:
             "control_rate_hz": self.control_cycles / duration if duration > 0 else 0.0,
             "wall_cycles_per_s": self.control_cycles / wall if wall > 0 else 0.0,
             "reply_timeouts": self.reply_timeouts,
+            "reply_polls": self.reply_polls,
             "late_replies": self.late_replies,
             "stale_telemetry": self.stale_telemetry,
             "reconfigurations": self.reconfigurations,

@@ -5,7 +5,9 @@ from __future__ import annotations
 import pytest
 
 from firmware_sim import busy_wait
-from firmware_sim.busy_wait import HostCommandPoll, default_busy_wait, read_soon
+from firmware_sim.busy_wait import HostCommandPoll, default_busy_wait
+from rover_hil.transport import polling
+from rover_hil.transport.polling import read_soon
 
 
 class SteppedClock:
@@ -44,7 +46,7 @@ def test_between_polls_the_cpu_is_offered_to_other_tasks(monkeypatch):
         log.append("poll")
         return read(size, timeout_s)
 
-    monkeypatch.setattr(busy_wait, "give_way", lambda: log.append("yield"))
+    monkeypatch.setattr(polling, "give_way", lambda: log.append("yield"))
     assert read_soon(traced_read, 64, poll_until_s=1e-3, deadline_s=0.05, clock=clock) == b"reply"
     assert log == ["poll", "yield"] * 3 + ["poll"]
 

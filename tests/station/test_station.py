@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+import time
 
 import numpy as np
 import pytest
@@ -10,7 +11,7 @@ import pytest
 from protocol import MESSAGES, WHEELS, decode, encode
 from rover_hil.control import ConstantDuty
 from rover_hil.station import Recorder, Station, StationConfig, StationError, observation_from
-from rover_hil.transport import SerialTransport, TransportError
+from rover_hil.transport import SerialTransport, Transport, TransportError
 
 
 def _telemetry(**overrides) -> dict:
@@ -82,3 +83,64 @@ def test_serial_transport_reads_what_is_available_and_names_problems(tmp_path):
         SerialTransport(str(tmp_path / "ttyUSB9"))
     with pytest.raises(TransportError, match="unknown URL scheme"):
         SerialTransport("warp://nowhere")
+
+
+class BoardsInProcess(Transport):
+    """Emulated boards (lockstep) in this process, each answer readable ``delay_s`` after
+    the command that asked for it; counts the station's polls (reads with timeout 0)."""
+
+    name = "in-process boards"
+
+    def __init__(self, delay_s: float):
+        from firmware_sim.board import Board
+        from firmware_sim.config import BoardConfig
+        from firmware_sim.plant_link import InProcessPlant
+
+        self.delay_s = delay_s
+        self.pending: list[tuple[float, bytes]] = []
+        self.polls = 0
+        self.board = Board(BoardConfig(time_mode="lockstep"), InProcessPlant(), self._answer,
+                           time.monotonic())
+
+    def _answer(self, wire: bytes) -> None:
+        self.pending.append((time.monotonic() + self.delay_s, wire))
+
+    def write(self, data: bytes) -> None:
+        self.board.receive(data, time.monotonic())
+
+    def read(self, max_bytes: int, timeout_s: float) -> bytes:
+        self.polls += timeout_s == 0.0
+        end = time.monotonic() + timeout_s
+        while True:
+            now = time.monotonic()
+            if self.pending and self.pending[0][0] <= now:
+                return self.pending.pop(0)[1]
+            if now >= end:
+                return b""
+            time.sleep(min(end, self.pending[0][0] if self.pending else end) - now)
+
+    def close(self) -> None:
+        pass
+
+
+@pytest.mark.parametrize(("delay_s", "busy_wait", "cpus", "polled"), [
+    (0.0, None, 2, "all"),    # emulated boards in unpaced lockstep: every reply polled for
+    (0.005, None, 2, "first"),  # replies slower than the poll (a real line): sleep instead
+    (0.0, None, 1, "none"),   # no CPU to spare for it
+    (0.0, False, 2, "none"),
+    (0.005, True, 2, "all"),
+])
+def test_the_station_polls_for_replies_only_while_they_come_that_fast(monkeypatch, delay_s,
+                                                                      busy_wait, cpus, polled):
+    from rover_hil.station import station as station_module
+
+    monkeypatch.setattr(station_module, "usable_cpus", lambda: cpus)
+    transport = BoardsInProcess(delay_s)
+    station = Station(transport, ConstantDuty(0.3), Recorder(None),
+                      StationConfig(busy_wait=busy_wait))
+    summary = station.run(0.2)
+    cycles = summary["control_cycles"]
+    assert cycles == 20 and summary["reply_timeouts"] == 0
+    expected = {"all": cycles + 1, "first": 1, "none": 0}[polled]  # + the run's first reply
+    assert summary["reply_polls"] == expected
+    assert (transport.polls > 0) == (expected > 0)
