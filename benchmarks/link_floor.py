@@ -18,7 +18,8 @@ of these:
 
 The bare board waits as the emulated boards do by default (`firmware_sim.busy_wait`):
 polling in unpaced lockstep where two CPUs are usable (yielding the CPU between polls, on
-one CPU with its plant), sleeping otherwise.
+one CPU with its plant), sleeping otherwise; its host polls for each reply then, as the
+station does.
 """
 
 from __future__ import annotations
@@ -46,6 +47,8 @@ from firmware_sim.config import BoardConfig  # noqa: E402
 from protocol import link_budget  # noqa: E402
 from protocol.budget import UART_8N1_BITS_PER_BYTE  # noqa: E402
 from rover_hil.plant.process import REQUEST, RESPONSE_SIZE  # noqa: E402
+from rover_hil.station.station import REPLY_POLL_S  # noqa: E402
+from rover_hil.transport.polling import read_soon  # noqa: E402
 
 BAUD = 115_200
 budget = link_budget(BAUD)
@@ -124,6 +127,11 @@ def _python(code: str, *args, pass_fds=()) -> subprocess.Popen:
                             stdin=subprocess.DEVNULL)
 
 
+def _read(fd: int, size: int, timeout_s: float) -> bytes:
+    ready, _, _ = select.select([fd], [], [], timeout_s)
+    return os.read(fd, size) if ready else b""
+
+
 def exchanges(seconds: float, paced: bool) -> dict:
     """Run the bare chain for ``seconds``; the exchange rate, overall and from the median."""
     master, slave = os.openpty()
@@ -146,6 +154,8 @@ def exchanges(seconds: float, paced: bool) -> dict:
         for child in (board, plant):
             os.sched_setaffinity(child.pid, cpu)
     command = bytes(SET_DUTY_BYTES)
+    # The host polls for the reply as the station does when replies come this fast.
+    host_poll_s = REPLY_POLL_S if polls[0] else 0.0
     sent = []
     try:
         # Warm-up exchanges (the children's imports), then the measured run.
@@ -157,10 +167,12 @@ def exchanges(seconds: float, paced: bool) -> dict:
                 os.write(slave, command)
                 got = 0
                 while got < TELEMETRY_BYTES:
-                    ready, _, _ = select.select([slave], [], [], 5.0)
-                    if not ready:
+                    poll_until = time.monotonic() + host_poll_s
+                    data = read_soon(lambda size, timeout_s: _read(slave, size, timeout_s),
+                                     4096, poll_until, poll_until + 5.0)
+                    if not data:
                         raise SystemExit("the bare board stopped answering")
-                    got += len(os.read(slave, 4096))
+                    got += len(data)
             if measuring:
                 sent.append(time.monotonic())
     finally:
