@@ -28,6 +28,7 @@ from __future__ import annotations
 import math
 import os
 import time
+from pathlib import Path
 
 from rover_hil.transport.polling import give_way, read_soon, usable_cpus
 
@@ -39,13 +40,25 @@ HOST_COMMAND_POLL_S = 0.001
 
 
 def keep_to_one_cpu() -> int | None:
-    """Bind this process, and the processes it starts from now on, to the last CPU it may
-    use; returns that CPU (None where the system cannot bind)."""
+    """Bind this process, and the processes it starts from now on, to the CPU it runs on
+    (where the system put it: two emulators started together rarely start on one CPU);
+    returns that CPU, or None where the system cannot bind."""
     if not hasattr(os, "sched_setaffinity"):
         return None
-    cpu = max(os.sched_getaffinity(0))
+    allowed = os.sched_getaffinity(0)
+    cpu = _current_cpu()
+    if cpu not in allowed:
+        cpu = max(allowed)
     os.sched_setaffinity(0, {cpu})
     return cpu
+
+
+def _current_cpu() -> int | None:
+    """The CPU this process last ran on (Linux: field 39 of /proc/self/stat)."""
+    try:
+        return int(Path("/proc/self/stat").read_text().rsplit(")", 1)[1].split()[36])
+    except (OSError, ValueError, IndexError):
+        return None
 
 
 def default_busy_wait(lockstep: bool, paced: bool) -> bool:

@@ -56,7 +56,8 @@ from .emulator import EmulatorError, ServeOptions, serve
               help="Poll instead of sleeping while an answer is due within 2 ms (the plant's "
                    "reply, the host's next command), the boards and the plant kept to one "
                    "CPU: a faster loop for a CPU's worth of polling. Default: on in lockstep "
-                   "without pacing, where two or more CPUs are usable.")
+                   "without pacing, where two or more CPUs are usable. Turn it off for runs "
+                   "that share the CPUs (a sweep).")
 @click.option("--response-time", type=click.FloatRange(min=0.0, max=1.0),
               default=BoardConfig.response_time_s, show_default=True,
               help="Paced: the firmware's time (s) from a command's last byte to its answer's "

@@ -2,6 +2,10 @@
 
 from __future__ import annotations
 
+import os
+import subprocess
+import sys
+
 import pytest
 
 from firmware_sim import busy_wait
@@ -78,3 +82,19 @@ def test_the_boards_poll_after_an_answer_only_when_enabled(enabled):
     calls.clear()
     poll.read(read, 64, deadline_s=clock.now_s + 0.05)
     assert (len(calls) > 1 and calls[0] == 0.0) if enabled else calls == [pytest.approx(0.05)]
+
+
+@pytest.mark.skipif(not hasattr(os, "sched_setaffinity") or len(os.sched_getaffinity(0)) < 2,
+                    reason="needs a system that binds processes to CPUs, and two CPUs")
+@pytest.mark.parametrize("cpu", ["first", "last"])
+def test_the_boards_keep_to_the_cpu_they_run_on(cpu):
+    """In a process of its own: binding is for the rest of the process's life."""
+    allowed = sorted(os.sched_getaffinity(0))
+    target = allowed[0] if cpu == "first" else allowed[-1]
+    code = ("import os, time; from firmware_sim.busy_wait import keep_to_one_cpu; "
+            f"os.sched_setaffinity(0, {{{target}}}); time.sleep(0.01); "
+            f"os.sched_setaffinity(0, {set(allowed)!r}); "
+            "print(keep_to_one_cpu(), sorted(os.sched_getaffinity(0)))")
+    result = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                            check=True)
+    assert result.stdout.split(maxsplit=1) == [str(target), f"[{target}]\n"]
