@@ -12,9 +12,11 @@ written after the command is out, while the boards work.
 
 With telemetry rate 0 (request/response, and the way a lockstep board is driven) every
 SET_DUTY is answered by one TELEMETRY with the same ``cycle``; a TELEMETRY for an older
-cycle is a late reply (logged, not acted on). With a rate > 0 the boards stream, and if
-several TELEMETRY frames arrive together only the newest drives the controller (the
-others are logged as ``stale_telemetry``). If no TELEMETRY comes within the reply
+cycle is a late reply (logged, not acted on); the station polls for each reply for up to
+``REPLY_POLL_S`` while replies come that fast (``StationConfig.busy_wait``), and sleeps
+otherwise. With a rate > 0 the boards stream, and if several TELEMETRY frames arrive
+together only the newest drives the controller (the others are logged as
+``stale_telemetry``). If no TELEMETRY comes within the reply
 timeout the last command is sent again (``reply_timeout``); after ``give_up_s`` of
 silence the run fails.
 
