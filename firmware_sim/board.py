@@ -78,9 +78,6 @@ _NACK_FOR = {
 }
 _FROM_BOARD_ONLY = frozenset(("IDENTIFY_RESPONSE", "TELEMETRY", "FAULT"))
 
-
-
-
 # The measured TELEMETRY fields, in the order `telemetry_fields` lists the sensor models'
 # values, with the range the wire carries for each: the firmware clamps to it (the codec
 # rejects anything beyond).

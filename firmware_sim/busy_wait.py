@@ -30,10 +30,10 @@ import os
 import time
 from pathlib import Path
 
-from rover_hil.transport.polling import give_way, read_soon, usable_cpus
+from rover_hil.transport.polling import read_soon, usable_cpus
 
 __all__ = ["HOST_COMMAND_POLL_S", "PLANT_REPLY_POLL_S", "HostCommandPoll", "default_busy_wait",
-           "give_way", "keep_to_one_cpu", "read_soon", "usable_cpus"]
+           "keep_to_one_cpu", "read_soon", "usable_cpus"]
 
 PLANT_REPLY_POLL_S = 0.002
 HOST_COMMAND_POLL_S = 0.001

@@ -272,10 +272,9 @@ def serve(config: BoardConfig, options: ServeOptions, announce=print) -> dict:
                 "time_mode": config.time_mode,
                 "seed": config.seed, "terrain": options.terrain, "truth_log": options.truth_log,
                 "model": options.model, "wheel_model": model_line, **reach}
+        waiting = "" if not busy_wait else ", busy-wait" + ("" if cpu is None else f" on CPU {cpu}")
         announce(f"rover-hil boards listening on {where} ({config.time_mode}, {rate}, "
-                 f"{'paced' if paced else 'unpaced'}"
-                 f"{'' if not busy_wait else ', busy-wait' if cpu is None else f', busy-wait on CPU {cpu}'}, "
-                 f"terrain {options.terrain}, "
+                 f"{'paced' if paced else 'unpaced'}{waiting}, terrain {options.terrain}, "
                  f"seed {config.seed}; plant pid {plant.pid}, {model_line})")
         # Running before the ready file exists: whoever reads it may signal at once, and
         # the loop then stops cleanly on its first turn (and the line above is out).

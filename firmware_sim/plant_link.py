@@ -26,8 +26,9 @@ from rover_hil.plant.process import (
     RESPONSE_SIZE,
     PlantSample,
 )
+from rover_hil.transport.polling import give_way
 
-from .busy_wait import PLANT_REPLY_POLL_S, give_way
+from .busy_wait import PLANT_REPLY_POLL_S
 
 
 class PlantError(RuntimeError):

@@ -166,7 +166,6 @@ class Station:
         self._last_duties = np.zeros(4)
         self._steering = tuple(float(s) for s in config.steering_rad)
         self._sent_at = 0.0
-        self._reply_poll_s = 0.0
         self.reply_polls = 0  # replies waited for by polling
 
     # ---- low level -----------------------------------------------------------------------
@@ -311,7 +310,7 @@ class Station:
         # Polled from the first reply on, while each came within the poll (auto).
         may_poll = lockstep_replies and (config.busy_wait if config.busy_wait is not None
                                          else usable_cpus() >= 2)
-        self._reply_poll_s = REPLY_POLL_S if may_poll else 0.0
+        reply_poll_s = REPLY_POLL_S if may_poll else 0.0
         controller.reset()
         self._set_duty(self._last_duties)  # start the exchange (answered with rate 0)
         recorder.flush()
@@ -319,7 +318,7 @@ class Station:
         reply_deadline = last_progress + config.reply_timeout_s
         try:
             while True:
-                frames = self._read(POLL_S, self._reply_poll_s)
+                frames = self._read(POLL_S, reply_poll_s)
                 latest = None
                 for frame in frames:
                     kind = frame.msg_type
@@ -343,11 +342,11 @@ class Station:
                         reply_deadline = last_progress + config.reply_timeout_s
                         break
                 if latest is not None:
-                    if self._reply_poll_s:
+                    if reply_poll_s:
                         self.reply_polls += 1
                     if may_poll and config.busy_wait is None:
                         came_in_s = time.monotonic() - self._sent_at
-                        self._reply_poll_s = REPLY_POLL_S if came_in_s <= REPLY_POLL_S else 0.0
+                        reply_poll_s = REPLY_POLL_S if came_in_s <= REPLY_POLL_S else 0.0
                     time_s = self._board_time(latest.fields["time_s"])
                     if self.first_time_s is None:
                         self.first_time_s = time_s
