@@ -24,9 +24,9 @@ import numpy as np
 from click.testing import CliRunner
 
 from rover_hil.cli import main
-from rover_hil.discrepancy.model import WheelModel
 from rover_hil.discrepancy.synthetic import make_dataset
 from rover_hil.discrepancy.workflow import run_discrepancy
+from rover_hil.wheel.model import WheelModel
 
 REPO = Path(__file__).resolve().parents[1]
 PAPER = REPO / "rover_hil" / "data" / "yoshida-dp-vs-slip.csv"

@@ -25,8 +25,8 @@ from pathlib import Path
 
 import numpy as np
 
-from rover_hil.cli.link import start_emulator, stop_emulator
-from rover_hil.traction_report import estimates_against_truth
+from rover_hil.cli.demo import start_emulator, stop_emulator
+from rover_hil.reports.traction import estimates_against_truth
 
 SOURCES = ("external", "imu", "fused")
 
@@ -36,7 +36,7 @@ def run(folder: Path, terrain: str, source: str, seconds: float, seed: int) -> P
     emulator, info = start_emulator(folder, terrain=terrain, seed=seed, pace=False)
     try:
         result = subprocess.run(
-            [sys.executable, "-m", "rover_hil.station", "--port", info["port"], "--controller", "slip",
+            [sys.executable, "-m", "rover_hil", "drive", "--port", info["port"], "--controller", "slip",
              "--velocity-source", source, "--duration", str(seconds), "--log", str(folder / "link.csv")],
             capture_output=True, text=True, stdin=subprocess.DEVNULL)
         if result.returncode != 0:

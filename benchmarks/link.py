@@ -14,7 +14,7 @@
    ratio near 1 says the machine, not the harness, sets the figure.
 3. Start-up included: the wall time of a 12 s simulated run from launching the emulator
    (``python -m firmware_sim`` = ``rover-hil emulate``) to having reaped it, with the host
-   as a ``python -m rover_hil.station`` (= ``rover-hil drive``) process: three processes
+   as a ``python -m rover_hil drive`` (= ``rover-hil drive``) process: three processes
    started from cold (numba's cache warm), the host either started together with the
    emulator (``drive --ready-file``) or once it is ready. Target ≤ 3 s. Also the whole
    ``rover-hil demo`` command (fig12 twice, with plots), which imports the full command line first.
@@ -44,19 +44,20 @@ sys.path.insert(0, str(ROOT))
 from link_floor import floor  # noqa: E402
 
 from protocol import link_budget  # noqa: E402
-from rover_hil.control import SpeedController  # noqa: E402
-from rover_hil.station import Recorder, Station, StationConfig  # noqa: E402
+from rover_hil.host.control import SpeedController  # noqa: E402
+from rover_hil.host.recorder import Recorder  # noqa: E402
+from rover_hil.host.station import Station, StationConfig  # noqa: E402
 from rover_hil.transport import SerialTransport  # noqa: E402
 
 CLI = [sys.executable, "-c", "from rover_hil.cli import main; main()"]
-DRIVE = [sys.executable, "-m", "rover_hil.station"]  # = rover-hil drive, without the whole CLI
+DRIVE = [sys.executable, "-m", "rover_hil", "drive"]  # = rover-hil drive, without the whole CLI
 
 
 def start_emulator(folder: Path, *args: str) -> tuple[subprocess.Popen, dict]:
     ready = folder / "ready.json"
     if ready.exists():
         ready.unlink()
-    process = subprocess.Popen([sys.executable, "-m", "firmware_sim", "--pty", "--ready-file",
+    process = subprocess.Popen([sys.executable, "-m", "rover_hil", "emulate", "--pty", "--ready-file",
                                 str(ready), "--truth-log", str(folder / "truth.csv"), *args],
                                stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
                                stdin=subprocess.DEVNULL)
@@ -132,7 +133,7 @@ def end_to_end(folder: Path, duration_s: float, together: bool) -> float:
         ready.unlink()
     started = time.monotonic()
     drive = [*DRIVE, "--duration", str(duration_s), "--watchdog", "2", "--log", str(folder / "link.csv")]
-    emulator = subprocess.Popen([sys.executable, "-m", "firmware_sim", "--pty", "--lockstep",
+    emulator = subprocess.Popen([sys.executable, "-m", "rover_hil", "emulate", "--pty", "--lockstep",
                                  "--no-pace", "--ready-file", str(ready), "--truth-log",
                                  str(folder / "truth.csv")], stdout=subprocess.DEVNULL,
                                 stderr=subprocess.DEVNULL, stdin=subprocess.DEVNULL)

@@ -46,8 +46,8 @@ from firmware_sim.busy_wait import (  # noqa: E402
 from firmware_sim.config import BoardConfig  # noqa: E402
 from protocol import link_budget  # noqa: E402
 from protocol.budget import UART_8N1_BITS_PER_BYTE  # noqa: E402
+from rover_hil.host.station import REPLY_POLL_S  # noqa: E402
 from rover_hil.plant.process import REQUEST, RESPONSE_SIZE  # noqa: E402
-from rover_hil.station.station import REPLY_POLL_S  # noqa: E402
 from rover_hil.transport.polling import read_soon  # noqa: E402
 
 BAUD = 115_200

@@ -31,14 +31,14 @@ from scipy.optimize import brentq
 
 from rover_hil.plant.rover import Rover
 from rover_hil.plant.terrain import hump
-from rover_hil.plant.wheel_soil import WheelSoilModel
+from rover_hil.wheel.model import WheelModel
 
 RATE_HZ = 1000.0
 
 
-def quad_wheel(model: WheelSoilModel, slip: float, load: float, sinkage_kinetic_m: float):
+def quad_wheel(model: WheelModel, slip: float, load: float, sinkage_kinetic_m: float):
     """Eqs. (1)–(14) the textbook way: a root finder and adaptive quadrature."""
-    p = model.parameter_arrays()
+    p = model.kernel_inputs()
     r, b, n = p["radius_m"], p["width_m"], p["n"]
     bekker = p["kc_N_m_n1"] / b + p["kphi_N_m_n2"]
     tan_phi = math.tan(p["friction_angle_rad"])
@@ -94,7 +94,7 @@ def main() -> None:
 
     # Baseline: the same four wheel evaluations per step with scipy, at this state.
     truth = rover.truth()
-    model = WheelSoilModel(rover.parameters, rover.options)
+    model = WheelModel(rover.parameters, rover.options)
     start = time.perf_counter()
     for _ in range(args.baseline_steps):
         baseline = [quad_wheel(model, float(truth.slip[i]), float(truth.load_N[i]),

@@ -212,7 +212,7 @@ def serve(config: BoardConfig, options: ServeOptions, announce=print) -> dict:
     model_line = describe_model(None)
     if options.model is not None:
         # Checked here, before the slow plant start, with the loader the plant uses.
-        from rover_hil.discrepancy.errors import ModelFileError
+        from rover_hil.wheel.errors import ModelFileError
 
         try:
             model_line = describe_model(load_plant_model(options.model), options.model)

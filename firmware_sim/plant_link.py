@@ -46,7 +46,7 @@ class PlantLink:
         if truth_log:
             command += ["--truth-log", str(truth_log)]
         if model:
-            # The child loads the file itself (rover_hil.discrepancy.model.load_model).
+            # The child loads the file itself (rover_hil.wheel.model.load_model).
             command += ["--model", os.fspath(model)]
         self._stderr = tempfile.TemporaryFile()  # noqa: SIM115 - lives as long as the plant
         self.process = subprocess.Popen(command, stdin=subprocess.PIPE, stdout=subprocess.PIPE,

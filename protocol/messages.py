@@ -19,9 +19,10 @@ import math
 from dataclasses import dataclass, field
 from fractions import Fraction
 
-# Wheel order on the wire and in bit masks. The paper numbers the wheels 1..4 with diagonal
-# pairs 1 & 4 and 2 & 3, i.e. 1 = fl, 2 = fr, 3 = rl, 4 = rr.
-WHEELS: tuple[str, ...] = ("fl", "fr", "rl", "rr")
+from rover_hil.units import WHEELS
+
+# Wheel order on the wire and in bit masks (rover_hil.units: the paper's wheels 1..4 with
+# diagonal pairs 1 & 4 and 2 & 3, i.e. 1 = fl, 2 = fr, 3 = rl, 4 = rr).
 
 
 @dataclass(frozen=True)

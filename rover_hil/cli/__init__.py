@@ -12,18 +12,18 @@ import importlib
 
 import click
 
-from .. import __version__
+from rover_hil import __version__
 
-# command name → module exporting it (in its ``commands`` list)
+# command name → the module of this package that defines it (in its ``commands`` list)
 _COMMANDS = {
     "wheel": "wheel",
     "paper": "paper",
-    "effects": "discrepancy",
+    "effects": "effects",
     "discrepancy": "discrepancy",
-    "emulate": "link",
-    "drive": "link",
-    "demo": "link",
-    "can-decode": "can_log",
+    "emulate": "emulate",
+    "drive": "drive",
+    "demo": "demo",
+    "can-decode": "can_decode",
 }
 
 

@@ -1,7 +1,7 @@
 """The CAN options that ``emulate`` and ``drive`` share, and what they resolve to.
 
 Light on purpose (click only, python-can on demand): ``python -m firmware_sim`` and
-``python -m rover_hil.station`` import it without the rest of the command line.
+``python -m rover_hil.host`` import it without the rest of the command line.
 """
 
 from __future__ import annotations
@@ -37,7 +37,7 @@ class CanSettings:
 
     def resolved(self) -> dict:
         """The python-can bus configuration (`rover_hil.transport.can_bus.resolve_can_config`)."""
-        from ..transport.can_bus import resolve_can_config
+        from rover_hil.transport.can_bus import resolve_can_config
 
         return resolve_can_config(self.interface, self.channel, self.bitrate, self.config_file,
                                   self.options)

@@ -1,4 +1,4 @@
-"""``rover-hil effects`` and ``rover-hil discrepancy``: the model-vs-measurement workflow."""
+"""``rover-hil discrepancy``: where the wheel model and measurements disagree, and why."""
 
 from __future__ import annotations
 
@@ -9,44 +9,28 @@ from pathlib import Path
 
 import click
 
-from ..discrepancy.calibrate import SOIL_PARAMETERS
-from ..discrepancy.dataset import (
+from rover_hil.discrepancy.calibrate import SOIL_PARAMETERS
+from rover_hil.discrepancy.dataset import (
     CHANNELS,
     load_dataset,
     parse_column_mapping,
     parse_row_filter,
 )
-from ..discrepancy.effects import LIBRARY
-from ..discrepancy.errors import DiscrepancyError
-from ..discrepancy.model import WheelModel, load_model
-from ..discrepancy.report import jsonable, write_outputs
-from ..discrepancy.workflow import Settings, run_discrepancy
-from ..plant.parameters import WheelGeometry
-from ..plant.wheel_soil import ModelOptions
+from rover_hil.discrepancy.errors import DiscrepancyError
+from rover_hil.discrepancy.report import jsonable, write_outputs
+from rover_hil.discrepancy.workflow import Settings, run_discrepancy
+from rover_hil.wheel.effects import LIBRARY
+from rover_hil.wheel.errors import WheelModelError
+from rover_hil.wheel.model import WheelModel, load_model
+from rover_hil.wheel.options import ModelOptions
+from rover_hil.wheel.parameters import WheelGeometry
+
 from .options import load_params, model_option_flags, model_options_from
 
+# Input the workflow cannot use: bad data, model files, effect names.
+_USER_ERRORS = (DiscrepancyError, WheelModelError)
 # The model-option flags: a model file fixes these, so giving one too is a conflict.
 _OPTION_FLAGS = (*(f.name for f in fields(ModelOptions)), "literal")
-
-
-@click.command()
-@click.option("--json", "as_json", is_flag=True, help="Print the library as JSON.")
-def effects(as_json):
-    """The library of named effects the discrepancy workflow tests.
-
-    For each: its main parameter with unit, the neutral default (the effect is absent
-    there), a physically plausible range, the channels it acts on, and its source."""
-    rows = [effect.describe() for effect in LIBRARY.values()]
-    if as_json:
-        click.echo(json.dumps(rows, indent=1))
-        return
-    for row in rows:
-        click.echo(f"{row['name']}  ({row['scope']})")
-        click.echo(f"    parameter {row['parameter']} [{row['unit']}], default {row['default']:g},"
-                   f" range {row['range'][0]:g} … {row['range'][1]:g}")
-        click.echo(f"    acts on {', '.join(row['channels'])}")
-        click.echo(f"    {row['description']}")
-        click.echo(f"    source: {row['source']}")
 
 
 def _split_list(values, what: str) -> tuple[str, ...] | None:
@@ -86,7 +70,7 @@ def _starting_model(ctx, params_name: str | None, flags: dict, radius, width) ->
                 param_hint="--params")
         try:
             model = load_model(params_name)
-        except DiscrepancyError as exc:
+        except _USER_ERRORS as exc:
             raise click.BadParameter(str(exc), param_hint="--params") from None
         for name in _OPTION_FLAGS:
             flags.pop(name, None)
@@ -186,14 +170,14 @@ def discrepancy(ctx, data, columns, where, holdout, params_name, soil_mode, cali
         filters = [parse_row_filter(t) for t in where]
         holdout_filters = [parse_row_filter(t) for t in holdout]
         dataset = load_dataset(data, mapping, filters)
-    except DiscrepancyError as exc:
+    except _USER_ERRORS as exc:
         raise click.ClickException(str(exc)) from None
     start = _starting_model(ctx, params_name, flags, wheel_radius, wheel_width)
     held = None
     if holdout_filters:
         try:
             mask = dataset.mask(holdout_filters)
-        except DiscrepancyError as exc:
+        except _USER_ERRORS as exc:
             raise click.BadParameter(str(exc), param_hint="--holdout") from None
         described = " ".join(f.describe() for f in holdout_filters)
         if not mask.any():
@@ -227,7 +211,7 @@ def discrepancy(ctx, data, columns, where, holdout, params_name, soil_mode, cali
     )
     try:
         result = run_discrepancy(dataset, start, held, settings)
-    except DiscrepancyError as exc:
+    except _USER_ERRORS as exc:
         raise click.ClickException(str(exc)) from None
     extra = {"command": {"data": str(data), "where": list(where), "holdout": list(holdout),
                          "columns": list(columns), "params": params_name or "paper-dry-sand",
@@ -236,7 +220,7 @@ def discrepancy(ctx, data, columns, where, holdout, params_name, soil_mode, cali
     if as_json:
         click.echo(json.dumps(jsonable(summary), indent=1))
     else:
-        from ..discrepancy.report import headline
+        from rover_hil.discrepancy.report import headline
 
         click.echo(headline(summary))
         for c in summary["data"]["channels"]:
@@ -270,4 +254,4 @@ def _parse_bounds(pairs: tuple[str, ...]) -> dict[str, tuple[float, float]]:
     return bounds
 
 
-commands = [effects, discrepancy]
+commands = [discrepancy]

@@ -7,14 +7,14 @@ import math
 import click
 import numpy as np
 
-from ..plant.parameters import ParameterError, load_parameter_set
-from ..plant.wheel_soil import (
+from rover_hil.wheel.options import (
     COHESION_UNITS,
     EXIT_ANGLE_MODES,
     REAR_STRESS_MODES,
     STATIC_SINKAGE_MODES,
     ModelOptions,
 )
+from rover_hil.wheel.parameters import ParameterError, load_parameter_set
 
 _MAX_POINTS = 100_000
 
@@ -82,8 +82,7 @@ def model_option_flags(function):
 
 
 def model_options_from(kwargs: dict) -> ModelOptions:
-    from ..plant.wheel_soil import LITERAL
-
+    from rover_hil.wheel.options import LITERAL
     flags = {k: kwargs.pop(k) for k in
              ("exit_angle", "rear_stress", "cohesion_unit", "vertical_balance", "static_sinkage")}
     literal = kwargs.pop("literal")

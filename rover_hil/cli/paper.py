@@ -6,7 +6,8 @@ from pathlib import Path
 
 import click
 
-from .. import paper as reproductions
+from rover_hil.reports import paper as reproductions
+
 from .options import load_params
 
 
@@ -60,7 +61,7 @@ def paper(which, out_dir, params_name, model_file):
 
 def _load_model(path: Path):
     try:
-        from ..discrepancy.model import ModelFileError, load_model
+        from rover_hil.wheel.model import ModelFileError, load_model
     except ImportError:  # pragma: no cover - the discrepancy package ships with the CLI
         raise click.ClickException("fitted models need the discrepancy package") from None
     try:

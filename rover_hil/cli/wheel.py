@@ -8,10 +8,11 @@ from dataclasses import fields
 import click
 import numpy as np
 
-from ..discrepancy.effects import LIBRARY
-from ..discrepancy.errors import DiscrepancyError
-from ..discrepancy.model import WheelModel, load_model
-from ..plant.wheel_soil import ModelOptions
+from rover_hil.wheel.effects import LIBRARY
+from rover_hil.wheel.errors import WheelModelError
+from rover_hil.wheel.model import WheelModel, load_model
+from rover_hil.wheel.options import ModelOptions
+
 from .options import load_params, model_option_flags, model_options_from, parse_number_list
 
 # The model-option flags: a model file fixes these, so giving one too is a conflict.
@@ -73,7 +74,7 @@ def wheel(ctx, load_text, slip_text, params_name, model_path, effect_texts, as_j
         name, value = _parse_effect(text)
         try:
             model = model.with_effect(name, value)
-        except DiscrepancyError as exc:
+        except WheelModelError as exc:
             raise click.BadParameter(str(exc), param_hint="--effect") from None
     load_grid, slip_grid = np.meshgrid(loads, slips, indexing="ij")
     records = model.evaluate(slip_grid, load_grid).records()
@@ -115,7 +116,7 @@ def _model(ctx, params_name, model_path, flags) -> WheelModel:
             + ", ".join("--" + n.replace("_", "-") for n in explicit), param_hint="--model")
     try:
         return load_model(model_path)
-    except DiscrepancyError as exc:
+    except WheelModelError as exc:
         raise click.BadParameter(str(exc), param_hint="--model") from None
 
 

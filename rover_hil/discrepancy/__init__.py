@@ -9,10 +9,12 @@ much the gap shrinks once it is in.
 - :mod:`.workflow`: the whole procedure; :mod:`.report`: its files.
 """
 
+from rover_hil.wheel.effects import LIBRARY, get_effect
+from rover_hil.wheel.errors import EffectError, ModelFileError
+from rover_hil.wheel.model import WheelModel, load_model
+
 from .dataset import Dataset, load_dataset
-from .effects import LIBRARY, get_effect
-from .errors import DataError, DiscrepancyError, EffectError, ModelFileError
-from .model import WheelModel, load_model
+from .errors import DataError, DiscrepancyError
 from .workflow import DiscrepancyResult, Settings, run_discrepancy
 
 __all__ = [

@@ -24,11 +24,12 @@ from scipy import stats
 from scipy.optimize import least_squares
 from scipy.stats import qmc
 
-from ..plant.wheel_soil import COHESION_UNITS
+from rover_hil.wheel.effects import LIBRARY, get_effect
+from rover_hil.wheel.model import WheelModel
+from rover_hil.wheel.options import COHESION_UNITS
+
 from .dataset import CHANNELS, Dataset
-from .effects import LIBRARY, get_effect
 from .errors import DiscrepancyError
-from .model import WheelModel
 
 _BAD_RESIDUAL = 1e3  # stands in for a NaN model output, so the optimiser backs away
 

@@ -1,19 +1,15 @@
-"""Error classes of the discrepancy workflow; each message is one sentence naming the problem."""
+"""Error classes of the discrepancy workflow; each message is one sentence naming the problem.
+
+A model file or effect the workflow cannot use raises the wheel library's own errors
+(`rover_hil.wheel.errors`); these are about the measurements and the workflow's settings.
+"""
 
 from __future__ import annotations
 
 
 class DiscrepancyError(ValueError):
-    """Input the workflow cannot use: bad data, a bad model file, an unknown effect."""
+    """Input the workflow cannot use: bad data, bad settings."""
 
 
 class DataError(DiscrepancyError):
     """A measurement file, column mapping or row filter that cannot be used."""
-
-
-class ModelFileError(DiscrepancyError):
-    """A ``model.json`` that cannot be read back into a wheel model."""
-
-
-class EffectError(DiscrepancyError):
-    """An unknown effect name or an unusable effect value."""

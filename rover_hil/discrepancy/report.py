@@ -8,9 +8,10 @@ from pathlib import Path
 
 import numpy as np
 
+from rover_hil.wheel.effects import get_effect
+
 from .dataset import CHANNEL_UNITS
 from .diagnostics import describe_cell
-from .effects import get_effect
 
 
 def jsonable(value):

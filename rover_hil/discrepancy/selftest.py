@@ -18,8 +18,9 @@ from collections import Counter
 from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass
 
+from rover_hil.wheel.model import WheelModel
+
 from .calibrate import FitProblem, calibrate, default_soil_parameters, fit_parameter
-from .model import WheelModel
 from .synthetic import NOMINAL_NOISE, make_dataset
 from .workflow import Settings, run_discrepancy
 

@@ -10,9 +10,10 @@ from __future__ import annotations
 
 import numpy as np
 
+from rover_hil.wheel.model import WheelModel
+
 from .calibrate import set_values
 from .dataset import Dataset, from_arrays
-from .model import WheelModel
 
 TRUE_SOIL = {
     "friction_angle_deg": 31.0,

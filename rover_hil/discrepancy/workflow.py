@@ -37,6 +37,9 @@ from dataclasses import asdict, dataclass, field, replace
 
 import numpy as np
 
+from rover_hil.wheel.effects import LIBRARY, get_effect
+from rover_hil.wheel.model import WheelModel
+
 from .calibrate import (
     SOIL_PARAMETERS,
     FitParameter,
@@ -60,9 +63,7 @@ from .diagnostics import (
     lack_of_fit,
     localise,
 )
-from .effects import LIBRARY, get_effect
 from .errors import DiscrepancyError
-from .model import WheelModel
 from .noise import NoiseEstimate, difference_sigma, estimate_noise, full_length, load_groups
 
 VERDICTS = ("named", "none", "ambiguous", "unexplained")

@@ -36,7 +36,7 @@ it, so that it costs the control loop nothing. Columns:
 ``TRUTH_COLUMNS``; wheel columns end in the wheel (fl, fr, rl, rr).
 
 Wheel model (``--model``): a ``model.json`` written by ``rover-hil discrepancy --out``
-(`rover_hil.discrepancy.model.load_model`). The plant then runs that model's parameter
+(`rover_hil.wheel.model.load_model`). The plant then runs that model's parameter
 set, model options and physical effects (its sensor offsets are the instrument's, not the
 soil's, and are left out: ``WheelModel.physical()``); without it, the paper's dry sand.
 """
@@ -232,9 +232,9 @@ def serve(server: PlantServer, in_fd: int, out_fd: int) -> None:
 def load_plant_model(path):
     """The physical part of the wheel model in ``path``, checked for the plant; raises
     ``ModelFileError`` (one sentence) for a file the plant cannot run."""
-    from ..discrepancy.errors import ModelFileError
-    from ..discrepancy.model import load_model
-    from .wheel_soil import effect_terms
+    from rover_hil.wheel.effects import kernel_terms
+    from rover_hil.wheel.errors import ModelFileError
+    from rover_hil.wheel.model import load_model
 
     model = load_model(path).physical()
     if model.options.vertical_balance:
@@ -242,7 +242,7 @@ def load_plant_model(path):
                              f"(vertical_balance), which the rover plant cannot run: it "
                              f"integrates the kinetic sinkage as a lag (Fig. 5)")
     try:
-        effect_terms(model.parameters, model.options, model.effects)
+        kernel_terms(model.parameters, model.options, model.effects)
     except ValueError as exc:
         raise ModelFileError(f"{path}: {exc}") from None
     return model
@@ -259,7 +259,8 @@ def describe_model(model, path=None) -> str:
 
 def build_rover(terrain_name: str, suspension: str, dt_s: float, model=None):
     """The plant's rover; ``model`` is a ``WheelModel`` (its physical part runs) or None."""
-    from ..scenarios import resolve_terrain
+    from rover_hil.scenarios import resolve_terrain
+
     from .rover import Rover, RoverGeometry
 
     extra = {}
@@ -299,7 +300,7 @@ def main(argv: list[str] | None = None) -> int:
         return 2
     model = None
     if args.model is not None:
-        from ..discrepancy.errors import ModelFileError
+        from rover_hil.wheel.errors import ModelFileError
 
         try:
             model = load_plant_model(args.model)

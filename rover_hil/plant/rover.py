@@ -37,25 +37,25 @@ from typing import NamedTuple
 import numpy as np
 from numba import njit
 
-from .motor import MotorParameters
-from .parameters import PAPER_DRY_SAND, ParameterSet
-from .sinkage import DEFAULT_TIME_CONSTANT_S
-from .suspension import GRAVITY_M_S2, bogie_loads, rigid_loads
-from .terrain import Terrain, flat
-from .wheel_soil import (
-    _GL_NODES,
-    _GL_STATIC_NODES,
-    _GL_STATIC_WEIGHTS,
-    _GL_WEIGHTS,
-    COHESION_UNITS,
-    DEFAULT,
-    STANDSTILL_SPEED_M_S,
-    ModelOptions,
-    effect_terms,
+from rover_hil.units import GRAVITY_M_S2
+from rover_hil.wheel.effects import kernel_terms
+from rover_hil.wheel.kernel import (
+    GL_NODES,
+    GL_STATIC_NODES,
+    GL_STATIC_WEIGHTS,
+    GL_WEIGHTS,
     static_table,
     table_contact_angle,
     wheel_point,
 )
+from rover_hil.wheel.motor import MotorParameters
+from rover_hil.wheel.options import COHESION_UNITS, DEFAULT, ModelOptions
+from rover_hil.wheel.parameters import PAPER_DRY_SAND, ParameterSet
+from rover_hil.wheel.sinkage import DEFAULT_TIME_CONSTANT_S
+from rover_hil.wheel.slip import STANDSTILL_SPEED_M_S
+
+from .suspension import bogie_loads, rigid_loads
+from .terrain import Terrain, flat
 
 SUSPENSIONS = ("bogie", "rigid")
 
@@ -127,7 +127,7 @@ _P_NAMES = (
     "r", "b", "r_shear", "cohesion", "phi", "k", "kc", "kphi", "n", "c1", "c2", "c3",
     "sink_tau", "volts", "res", "kt", "ke", "gear", "eta", "i_max", "t_coulomb",
     "w_coulomb", "visc", "inertia",
-    # Model effects (``effect_terms``), neutral by default: shear gain, bulldozing
+    # Model effects (``kernel_terms``), neutral by default: shear gain, bulldozing
     # modulus K_b, slip-sinkage gain n1.
     "shear_gain", "bulldozing", "n1",
 )
@@ -331,7 +331,7 @@ class Rover:
                              "vertical_balance=False for the plant")
         soil, wheel, g, m = self.parameters.soil, self.parameters.wheel, self.geometry, self.motor
         self.effects = tuple((str(name), float(value)) for name, value in self.effects)
-        terms = effect_terms(self.parameters, self.options, self.effects)
+        terms = kernel_terms(self.parameters, self.options, self.effects)
         values = {
             "mass": g.mass_kg, "wheelbase": g.wheelbase_m, "track": g.track_m,
             "cg_height": g.cg_height_m, "rigid": float(g.suspension == "rigid"),
@@ -353,7 +353,7 @@ class Rover:
         self._terrain = self.terrain.arrays()
         self._table = np.stack(static_table(
             soil.kc_N_m_n1 / wheel.width_m + soil.kphi_N_m_n2, wheel.radius_m, wheel.width_m,
-            soil.n, self._codes[3], _GL_STATIC_NODES, _GL_STATIC_WEIGHTS))
+            soil.n, self._codes[3], GL_STATIC_NODES, GL_STATIC_WEIGHTS))
         self._duty = np.zeros(4)
         self._steer = np.zeros(4)
         self.reset()
@@ -378,8 +378,8 @@ class Rover:
         if steering_rad is not None:
             self._steer[:] = steering_rad
         _rover_step(self.state, self._duty, self._steer, self.dt_s if dt_s is None else dt_s,
-                    self._p, *self._terrain, self._codes, _GL_NODES, _GL_WEIGHTS,
-                    _GL_STATIC_NODES, _GL_STATIC_WEIGHTS, self._table, self._out)
+                    self._p, *self._terrain, self._codes, GL_NODES, GL_WEIGHTS,
+                    GL_STATIC_NODES, GL_STATIC_WEIGHTS, self._table, self._out)
 
     def run(self, duty, duration_s: float, steering_rad=None) -> None:
         """Hold the duties for ``duration_s``: one compiled loop, no per-step Python."""
@@ -390,8 +390,8 @@ class Rover:
         if steering_rad is not None:
             self._steer[:] = steering_rad
         _rover_run(n_steps, self.state, self._duty, self._steer, self.dt_s, self._p,
-                   *self._terrain, self._codes, _GL_NODES, _GL_WEIGHTS, _GL_STATIC_NODES,
-                   _GL_STATIC_WEIGHTS, self._table, self._out)
+                   *self._terrain, self._codes, GL_NODES, GL_WEIGHTS, GL_STATIC_NODES,
+                   GL_STATIC_WEIGHTS, self._table, self._out)
 
     @property
     def time_s(self) -> float:

@@ -26,12 +26,7 @@ import math
 import numpy as np
 from numba import njit
 
-GRAVITY_M_S2 = 9.81
-
-# Body-frame wheel positions, as multiples of half the wheelbase and half the track.
-WHEEL_X_SIGN = np.array([1.0, 1.0, -1.0, -1.0])
-WHEEL_Y_SIGN = np.array([1.0, -1.0, 1.0, -1.0])
-WHEEL_NAMES = ("front-left", "front-right", "rear-left", "rear-right")
+from rover_hil.units import GRAVITY_M_S2
 
 
 @njit(cache=True)

@@ -26,7 +26,7 @@ from dataclasses import dataclass, field, replace
 from importlib import resources
 from pathlib import Path
 
-from ..plant import terrain as terrains
+from rover_hil.plant import terrain as terrains
 
 if sys.version_info >= (3, 11):
     import tomllib
@@ -152,8 +152,8 @@ def _piecewise(x_m, z_m=None, left_z_m=None, right_z_m=None):
 
 
 def _check_controller_settings(where: str, data: dict) -> None:
-    from ..control.slip import SlipController
-    from ..control.speed import SpeedController
+    from rover_hil.host.control.slip import SlipController
+    from rover_hil.host.control.speed import SpeedController
 
     for section, cls in (("speed", SpeedController), ("slip", SlipController)):
         values = data.get(section, {})

@@ -3,7 +3,7 @@
 On a virtual machine, waking a sleeping process, and the idle CPU it sleeps on, costs tens
 of microseconds: more than a fast loop's own work. Both ends of the harness's link poll
 when an answer is due that soon: the emulated boards (`firmware_sim.busy_wait`) and the
-host station (`rover_hil.station.Station`, for the reply to its command). Each poll is
+host station (`rover_hil.host.Station`, for the reply to its command). Each poll is
 bounded and yields the CPU between tries (`give_way`), so whatever the kernel has queued
 on that CPU (the thread that moves a pty's bytes, the plant) is not kept waiting.
 """

@@ -8,14 +8,14 @@ import math
 import numpy as np
 import pytest
 
-from rover_hil.control import CONTROLLERS, ConstantDuty, Observation, SlipController, SpeedController
-from rover_hil.control.slip import soil_torque_limit_table
-from rover_hil.estimation import FusedVelocity, ImuVelocity, SlipEstimator, make_velocity_estimator
-from rover_hil.plant.motor import Motor
+from rover_hil.host.control import CONTROLLERS, ConstantDuty, Observation, SlipController, SpeedController
+from rover_hil.host.control.slip import soil_torque_limit_table
+from rover_hil.host.estimation import FusedVelocity, ImuVelocity, SlipEstimator, make_velocity_estimator
 from rover_hil.plant.rover import Rover
 from rover_hil.plant.terrain import flat, slope
-from rover_hil.plant.wheel_soil import WheelSoilModel
 from rover_hil.scenarios import ScenarioError, load_scenario, scenario_from_toml
+from rover_hil.wheel.model import WheelModel
+from rover_hil.wheel.motor import Motor
 
 G = 9.81
 PERIOD_S = 0.01
@@ -74,7 +74,7 @@ def test_duty_is_rate_limited():
 
 
 def test_soil_torque_limit_comes_from_the_wheel_model_at_the_drawbar_pull_peak():
-    model = WheelSoilModel()
+    model = WheelModel()
     loads, peak_slip, peak_torque = soil_torque_limit_table(model)
     i = int(np.argmin(np.abs(loads - 61.3)))
     slips = np.linspace(0.02, 1.0, 50)
@@ -89,8 +89,8 @@ def test_slip_controller_duty_limit_gives_the_soil_limited_torque():
     omega = np.array([0.0, 0.5, 1.0, 2.0])
     duty = controller.soil_duty_limit(omega, 61.3)
     torque = motor.p.torque_per_amp_at_wheel * motor.current_A(duty, omega)
-    _, _, peak_torque = soil_torque_limit_table(WheelSoilModel())
-    expected = np.interp(61.3, *soil_torque_limit_table(WheelSoilModel())[::2])
+    _, _, peak_torque = soil_torque_limit_table(WheelModel())
+    expected = np.interp(61.3, *soil_torque_limit_table(WheelModel())[::2])
     np.testing.assert_allclose(torque, expected, rtol=1e-9)
     assert peak_torque.max() > expected > peak_torque.min()
 

@@ -14,9 +14,9 @@ from rover_hil.discrepancy.calibrate import (
     get_value,
     set_values,
 )
-from rover_hil.discrepancy.model import WheelModel
 from rover_hil.discrepancy.noise import estimate_noise, full_length
 from rover_hil.discrepancy.synthetic import NOMINAL_NOISE, TRUE_SOIL, make_dataset
+from rover_hil.wheel.model import WheelModel
 
 SOIL = default_soil_parameters(("drawbar_pull_N", "torque_Nm", "sinkage_m"))
 

@@ -11,8 +11,8 @@ import pytest
 from click.testing import CliRunner
 
 from rover_hil.cli import main
-from rover_hil.discrepancy.model import load_model
 from rover_hil.discrepancy.synthetic import make_dataset
+from rover_hil.wheel.model import load_model
 
 
 def write_csv(path, dataset, experiment=None, mm=False):

@@ -10,10 +10,10 @@ import pytest
 from click.testing import CliRunner
 
 from rover_hil.cli import main
-from rover_hil.discrepancy.effects import LIBRARY, get_effect
-from rover_hil.discrepancy.errors import EffectError
-from rover_hil.discrepancy.model import WheelModel
-from rover_hil.plant.wheel_soil import WheelSoilModel, evaluate_arrays
+from rover_hil.wheel.effects import LIBRARY, get_effect
+from rover_hil.wheel.errors import EffectError
+from rover_hil.wheel.evaluate import evaluate_arrays
+from rover_hil.wheel.model import WheelModel
 
 REQUIRED = ("grouser", "slip_sinkage", "bulldozing", "exit_angle", "dp_sensor_offset",
             "sinkage_sensor_offset")
@@ -68,8 +68,8 @@ def test_effect_changes_its_declared_channels_and_no_other(name):
 def test_grouser_scales_the_shear_integrals_by_the_tip_radius():
     """Ding et al.: DP = r_s·b∫τcos − r·b∫σ sin, T = r_s²·b∫τ, with r_s also in j."""
     gain_m = 0.01
-    plain = WheelSoilModel()
-    arrays = plain.parameter_arrays()
+    plain = WheelModel()
+    arrays = plain.kernel_inputs()
     r = arrays["radius_m"]
     tip = dict(arrays, shear_radius_m=r + gain_m)
     full = evaluate_arrays(plain.options, slip=SLIP, load_N=LOAD, **tip)
@@ -89,8 +89,8 @@ def test_grouser_scales_the_shear_integrals_by_the_tip_radius():
 
 def test_slip_sinkage_is_the_kernel_with_n_growing_with_slip():
     n1 = 0.4
-    plain = WheelSoilModel()
-    arrays = plain.parameter_arrays()
+    plain = WheelModel()
+    arrays = plain.kernel_inputs()
     expected = evaluate_arrays(plain.options, slip=SLIP, load_N=LOAD,
                                **dict(arrays, n=arrays["n"] + n1 * np.abs(SLIP)))
     got = WheelModel().with_effect("slip_sinkage", n1).evaluate(SLIP, LOAD)
@@ -109,7 +109,7 @@ def test_bulldozing_subtracts_bekkers_frictional_term():
 
 @pytest.mark.parametrize("reading", ["rebound", "negated", "literal"])
 def test_exit_angle_moves_the_exit_back_by_a_fraction_of_the_entry_angle(reading):
-    from rover_hil.plant.wheel_soil import ModelOptions
+    from rover_hil.wheel.options import ModelOptions
 
     options = ModelOptions(exit_angle=reading)
     delta = 0.2

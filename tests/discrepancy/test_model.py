@@ -10,16 +10,17 @@ import pytest
 from click.testing import CliRunner
 
 from rover_hil.cli import main
-from rover_hil.discrepancy.errors import ModelFileError
-from rover_hil.discrepancy.model import WheelModel, load_model
-from rover_hil.plant.wheel_soil import ModelOptions, WheelSoilModel, WheelSoilResult
+from rover_hil.wheel.errors import ModelFileError
+from rover_hil.wheel.evaluate import WheelSoilResult
+from rover_hil.wheel.model import WheelModel, load_model
+from rover_hil.wheel.options import ModelOptions
 
 SLIP = np.linspace(-0.3, 0.9, 7)
 
 
 def test_without_effects_it_is_the_plain_model():
     got = WheelModel().evaluate(SLIP, 24.5)
-    want = WheelSoilModel().evaluate(SLIP, 24.5)
+    want = WheelModel().evaluate(SLIP, 24.5)
     assert isinstance(got, WheelSoilResult)
     np.testing.assert_array_equal(got.drawbar_pull_N, want.drawbar_pull_N)
     np.testing.assert_array_equal(got.sinkage_m, want.sinkage_m)

@@ -7,9 +7,9 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from rover_hil.discrepancy.model import WheelModel
 from rover_hil.discrepancy.synthetic import TRUE_SOIL, make_dataset, true_model
 from rover_hil.discrepancy.workflow import Settings, run_discrepancy
+from rover_hil.wheel.model import WheelModel
 
 REQUIRED_SUMMARY_KEYS = {"verdict", "effects", "candidates", "baseline", "final",
                          "parameter_shifts"}

@@ -10,8 +10,8 @@ import json
 import subprocess
 import sys
 
-from rover_hil.discrepancy.model import WheelModel
-from rover_hil.plant.wheel_soil import ModelOptions
+from rover_hil.wheel.model import WheelModel
+from rover_hil.wheel.options import ModelOptions
 from tests.link.conftest import emulator, read_log, run_drive  # noqa: F401 - the fixture
 
 GROUSER_MODEL = WheelModel(effects=(("grouser", 0.02), ("bulldozing", 1e4)))
@@ -64,7 +64,7 @@ def test_the_in_process_plant_takes_a_model_too(tmp_path):
 
 
 def _emulate(*args: str, timeout_s: float = 60.0) -> subprocess.CompletedProcess:
-    return subprocess.run([sys.executable, "-m", "firmware_sim", "--lockstep", "--no-pace", *args],
+    return subprocess.run([sys.executable, "-m", "rover_hil", "emulate", "--lockstep", "--no-pace", *args],
                           capture_output=True, text=True, timeout=timeout_s,
                           stdin=subprocess.DEVNULL)
 

@@ -20,7 +20,7 @@ import pytest
 START_TIMEOUT_S = 240.0
 CLI = [sys.executable, "-c", "from rover_hil.cli import main; main()"]
 # The same drive command without importing the whole command line (and its start-up).
-DRIVE = [sys.executable, "-m", "rover_hil.station"]
+DRIVE = [sys.executable, "-m", "rover_hil", "drive"]
 
 
 def process_gone(pid: int) -> bool:
@@ -102,7 +102,7 @@ def emulator(tmp_path):
         folder = tmp_path / (name or f"emulator{len(started)}")
         folder.mkdir()
         ready = folder / "ready.json"
-        command = [sys.executable, "-m", "firmware_sim", *(["--pty"] if pty else []),
+        command = [sys.executable, "-m", "rover_hil", "emulate", *(["--pty"] if pty else []),
                    "--lockstep" if lockstep else "--realtime", "--pace" if pace else "--no-pace",
                    "--seed", str(seed), "--terrain", terrain,
                    "--truth-log", str(folder / "truth.csv"), "--ready-file", str(ready),

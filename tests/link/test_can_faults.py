@@ -6,8 +6,9 @@ from __future__ import annotations
 
 import pytest
 
-from rover_hil.control import SpeedController
-from rover_hil.station import Recorder, Station, StationConfig
+from rover_hil.host.control import SpeedController
+from rover_hil.host.recorder import Recorder
+from rover_hil.host.station import Station, StationConfig
 from rover_hil.transport.can_bus import CanTransport, resolve_can_config
 from rover_hil.transport.can_faults import CanFaults, CanFaultTransport
 

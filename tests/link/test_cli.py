@@ -123,7 +123,7 @@ def test_emulate_serves_a_given_serial_port(tmp_path):
     """--port: the boards on a device the test made, the test as the host on its other end."""
     wire = PtyTransport()
     ready = tmp_path / "ready.json"
-    process = subprocess.Popen([sys.executable, "-m", "firmware_sim", "--port", wire.slave_path,
+    process = subprocess.Popen([sys.executable, "-m", "rover_hil", "emulate", "--port", wire.slave_path,
                                 "--lockstep", "--ready-file", str(ready)],
                                stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     try:
@@ -146,7 +146,7 @@ def test_emulate_serves_a_given_serial_port(tmp_path):
 
 def test_drive_can_start_together_with_the_emulator_through_its_ready_file(tmp_path):
     ready = tmp_path / "ready.json"
-    emulator = subprocess.Popen([sys.executable, "-m", "firmware_sim", "--lockstep", "--no-pace",
+    emulator = subprocess.Popen([sys.executable, "-m", "rover_hil", "emulate", "--lockstep", "--no-pace",
                                  "--ready-file", str(ready)],
                                 stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     try:

@@ -10,7 +10,7 @@ import pytest
 
 from firmware_sim.busy_wait import usable_cpus
 from protocol import MESSAGES
-from rover_hil.station.recorder import log_columns
+from rover_hil.host.recorder import log_columns
 
 from .conftest import read_log, run_drive
 

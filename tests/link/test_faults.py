@@ -4,9 +4,9 @@ from __future__ import annotations
 
 import pytest
 
-from rover_hil.control import SpeedController
-from rover_hil.station import Recorder, Station, StationConfig
-from rover_hil.station.recorder import ERROR_COUNTERS
+from rover_hil.host.control import SpeedController
+from rover_hil.host.recorder import ERROR_COUNTERS, Recorder
+from rover_hil.host.station import Station, StationConfig
 from rover_hil.transport import CorruptingTransport, Corruption, SerialTransport
 
 from .conftest import clean_identify_exchange, read_log

@@ -11,7 +11,7 @@ import sys
 import numpy as np
 import pytest
 
-from rover_hil.traction_report import estimates_against_truth
+from rover_hil.reports.traction import estimates_against_truth
 
 from .conftest import CLI, read_log, run_drive
 
@@ -81,7 +81,7 @@ def test_slip_estimate_tracks_true_slip_on_flat_ground(emulator, tmp_path, sourc
 
 def test_drive_takes_a_scenario(tmp_path):
     ready = tmp_path / "ready.json"
-    emulator = subprocess.Popen([sys.executable, "-m", "firmware_sim", "--lockstep", "--no-pace",
+    emulator = subprocess.Popen([sys.executable, "-m", "rover_hil", "emulate", "--lockstep", "--no-pace",
                                  "--scenario", "fig12", "--ready-file", str(ready)],
                                 stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     try:

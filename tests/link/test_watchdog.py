@@ -8,8 +8,9 @@ import time
 import numpy as np
 
 from protocol import WHEELS, DriverStatus, ErrorCode, FaultFlags, encode
-from rover_hil.control import ConstantDuty, SpeedController
-from rover_hil.station import Recorder, Station, StationConfig
+from rover_hil.host.control import ConstantDuty, SpeedController
+from rover_hil.host.recorder import Recorder
+from rover_hil.host.station import Station, StationConfig
 from rover_hil.transport import SerialTransport
 
 from .conftest import read_log

@@ -2,7 +2,7 @@
 
 ``WheelModel.evaluate`` defines each effect (numpy around the ``evaluate_arrays`` kernel,
 some of them as a pass over its outputs); the rover's step cannot post-process, so the
-effects enter ``wheel_point`` as kernel parameters (``effect_terms``). These tests hold the
+effects enter ``wheel_point`` as kernel parameters (``kernel_terms``). These tests hold the
 two to each other, and the plant without effects to its bits from before.
 """
 
@@ -15,22 +15,15 @@ import numba
 import numpy as np
 import pytest
 
-from rover_hil.discrepancy.effects import LIBRARY
-from rover_hil.discrepancy.errors import ModelFileError
-from rover_hil.discrepancy.model import WheelModel
-from rover_hil.plant import wheel_soil as ws
 from rover_hil.plant.process import build_rover, describe_model, load_plant_model
 from rover_hil.plant.rover import _S_HK, _S_OMEGA, _S_V, Rover, RoverGeometry
 from rover_hil.plant.terrain import flat, hump, slope
-from rover_hil.plant.wheel_soil import (
-    COHESION_UNITS,
-    INSTRUMENT_EFFECTS,
-    PLANT_EFFECTS,
-    ModelOptions,
-    WheelSoilModel,
-    effect_terms,
-    wheel_point,
-)
+from rover_hil.wheel import kernel as ws
+from rover_hil.wheel.effects import INSTRUMENT_EFFECTS, LIBRARY, PHYSICAL_EFFECTS, kernel_terms
+from rover_hil.wheel.errors import ModelFileError
+from rover_hil.wheel.kernel import wheel_point
+from rover_hil.wheel.model import WheelModel
+from rover_hil.wheel.options import COHESION_UNITS, ModelOptions
 
 from .test_rover import assert_comes_to_rest_without_duty
 
@@ -55,14 +48,14 @@ def kernel(model: WheelModel, s: float, load: float, hk_state: float = -1.0,
     """``wheel_point`` with the model's effects as the rover's step passes them."""
     p, o = model.parameters, model.options
     soil, wheel = p.soil, p.wheel
-    t = effect_terms(p, o, model.effects)
+    t = kernel_terms(p, o, model.effects)
     codes = o.codes()
     return wheel_point(
         s, load, hk_state, wheel.radius_m, wheel.width_m, t.shear_radius_m,
         soil.cohesion * COHESION_UNITS[o.cohesion_unit], soil.friction_angle_rad,
         soil.shear_deformation_m, soil.kc_N_m_n1, soil.kphi_N_m_n2, soil.n, soil.c1,
-        soil.c2_m, t.c3, codes[0], codes[1], codes[2], codes[3], ws._GL_NODES, ws._GL_WEIGHTS,
-        ws._GL_STATIC_NODES, ws._GL_STATIC_WEIGHTS, theta_s, t.shear_gain, t.bulldozing_N_m3,
+        soil.c2_m, t.c3, codes[0], codes[1], codes[2], codes[3], ws.GL_NODES, ws.GL_WEIGHTS,
+        ws.GL_STATIC_NODES, ws.GL_STATIC_WEIGHTS, theta_s, t.shear_gain, t.bulldozing_N_m3,
         t.n1)
 
 
@@ -139,7 +132,7 @@ def test_the_rover_step_applies_the_effects(effects):
 def test_every_physical_effect_of_the_library_has_a_plant_mapping():
     physical = {name for name, effect in LIBRARY.items() if not effect.is_sensor}
     sensors = {name for name, effect in LIBRARY.items() if effect.is_sensor}
-    assert physical == set(PLANT_EFFECTS)
+    assert physical == set(PHYSICAL_EFFECTS)
     assert sensors == set(INSTRUMENT_EFFECTS)
     with pytest.raises(ValueError, match="instrument effect"):
         Rover(effects=(("dp_sensor_offset", 1.0),))
@@ -148,15 +141,15 @@ def test_every_physical_effect_of_the_library_has_a_plant_mapping():
 
 
 def test_effect_terms_are_neutral_without_effects_and_follow_each_effect():
-    p = WheelSoilModel().parameters
-    none = effect_terms(p, ModelOptions())
+    p = WheelModel().parameters
+    none = kernel_terms(p, ModelOptions())
     assert (none.shear_radius_m, none.c3, none.shear_gain, none.bulldozing_N_m3, none.n1) == (
         p.wheel.effective_shear_radius_m, p.soil.c3, 1.0, 0.0, 0.0)
-    t = effect_terms(p, ModelOptions(), (("grouser", 0.018), ("exit_angle", 0.2)))
+    t = kernel_terms(p, ModelOptions(), (("grouser", 0.018), ("exit_angle", 0.2)))
     assert t.shear_radius_m == p.wheel.radius_m + 0.018
     assert t.shear_gain == 1.0 + 0.018 / p.wheel.radius_m
     assert t.c3 == p.soil.c3 + 0.2
-    assert effect_terms(p, ModelOptions(exit_angle="literal"), (("exit_angle", 0.2),)).c3 == \
+    assert kernel_terms(p, ModelOptions(exit_angle="literal"), (("exit_angle", 0.2),)).c3 == \
         p.soil.c3 - 0.2
 
 
@@ -182,7 +175,7 @@ def _reference_runs():
         "bogie_slope": trajectory(Rover(terrain=slope(12.0, start_x_m=-50.0)), [
             (400, [1.0] * 4), (200, [0.0] * 4)]),
     }
-    res = WheelSoilModel().evaluate(np.linspace(-0.9, 0.95, 9)[:, None],
+    res = WheelModel().evaluate(np.linspace(-0.9, 0.95, 9)[:, None],
                                     np.array([15.0, 24.5, 61.0])[None, :], None)
     runs["wheel"] = [res.drawbar_pull_N.ravel().tolist(), res.torque_Nm.ravel().tolist(),
                      res.vertical_force_N.ravel().tolist()]
@@ -221,7 +214,7 @@ def test_the_plant_is_bit_for_bit_what_it_was():
 
 
 def test_effects_at_their_neutral_values_change_no_bit():
-    neutral = tuple((name, LIBRARY[name].default) for name in PLANT_EFFECTS)
+    neutral = tuple((name, LIBRARY[name].default) for name in PHYSICAL_EFFECTS)
     a = Rover(terrain=hump())
     b = Rover(terrain=hump(), effects=neutral)
     for rover in (a, b):

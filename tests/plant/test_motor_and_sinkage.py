@@ -4,9 +4,9 @@ import numpy as np
 import pytest
 from scipy.integrate import solve_ivp
 
-from rover_hil.plant.motor import Motor, MotorParameters
-from rover_hil.plant.parameters import PAPER_DRY_SAND
-from rover_hil.plant.sinkage import KineticSinkageLag
+from rover_hil.wheel.motor import Motor, MotorParameters
+from rover_hil.wheel.parameters import PAPER_DRY_SAND
+from rover_hil.wheel.sinkage import KineticSinkageLag
 
 
 @pytest.mark.parametrize("duty", [1.0, 0.5, 0.2, -0.7])

@@ -5,10 +5,10 @@ import math
 import numpy as np
 import pytest
 
-from rover_hil import paper
 from rover_hil.plant.rover import Rover, RoverGeometry
-from rover_hil.plant.suspension import GRAVITY_M_S2
 from rover_hil.plant.terrain import TerrainError, flat, hump, piecewise, slope, terrain_by_name
+from rover_hil.reports import paper
+from rover_hil.units import GRAVITY_M_S2
 
 WEIGHT_N = 25.0 * GRAVITY_M_S2
 
@@ -126,7 +126,7 @@ def test_terrain_names_and_errors():
 
 
 def test_rover_drives_its_wheels_through_the_motor_model():
-    from rover_hil.plant.motor import Motor
+    from rover_hil.wheel.motor import Motor
 
     rover = Rover(terrain=flat())
     rover.run(np.full(4, 0.7), 2.0)

@@ -7,28 +7,24 @@ import numpy as np
 import pytest
 from scipy.integrate import quad
 
-from rover_hil.plant.parameters import PAPER_DRY_SAND
-from rover_hil.plant.wheel_soil import (
-    _GL_STATIC_NODES,
-    _GL_STATIC_WEIGHTS,
-    DEFAULT,
-    EXIT_ANGLE_MODES,
-    LITERAL,
-    REAR_STRESS_MODES,
-    ModelOptions,
-    WheelSoilModel,
-    slip_ratio,
+from rover_hil.wheel.kernel import (
+    GL_STATIC_NODES,
+    GL_STATIC_WEIGHTS,
     static_contact_angle,
     static_table,
     table_contact_angle,
 )
+from rover_hil.wheel.model import WheelModel
+from rover_hil.wheel.options import DEFAULT, EXIT_ANGLE_MODES, LITERAL, REAR_STRESS_MODES, ModelOptions
+from rover_hil.wheel.parameters import PAPER_DRY_SAND
+from rover_hil.wheel.slip import slip_ratio
 
 SLIPS = np.linspace(0.0, 1.0, 101)
 
 
 @pytest.mark.parametrize("load", [24.5, 34.3, 61.3])
 def test_drawbar_pull_rises_then_falls_with_peak_mid_slip(load):
-    dp = WheelSoilModel().evaluate(SLIPS, load).drawbar_pull_N
+    dp = WheelModel().evaluate(SLIPS, load).drawbar_pull_N
     peak = int(np.argmax(dp))
     assert 0.3 <= SLIPS[peak] <= 0.7
     assert np.all(np.diff(dp[: peak + 1]) > 0)
@@ -39,11 +35,11 @@ def test_torque_and_sinkage_grow_with_slip_and_load():
     # Over the test bed's loads; at a quarter of the rover's weight (61 N) the torque
     # levels off above s ≈ 0.9 (checked below up to there).
     loads = np.array([10.0, 24.5, 34.3])[:, None]
-    res = WheelSoilModel().evaluate(SLIPS[None, :], loads)
+    res = WheelModel().evaluate(SLIPS[None, :], loads)
     for quantity in (res.torque_Nm, res.sinkage_m):
         assert np.all(np.diff(quantity, axis=1) > 0), "must grow with slip"
         assert np.all(np.diff(quantity, axis=0) > 0), "must grow with load"
-    rover_wheel = WheelSoilModel().evaluate(SLIPS[SLIPS <= 0.9], 61.3)
+    rover_wheel = WheelModel().evaluate(SLIPS[SLIPS <= 0.9], 61.3)
     assert np.all(np.diff(rover_wheel.torque_Nm) > 0)
     assert np.all(np.diff(rover_wheel.sinkage_m) > 0)
 
@@ -53,19 +49,19 @@ def test_torque_and_sinkage_grow_with_slip_and_load():
 def test_vertical_balance_holds_when_enabled(exit_angle, rear):
     opts = ModelOptions(exit_angle=exit_angle, rear_stress=rear, vertical_balance=True)
     loads = np.array([5.0, 24.5, 34.3, 100.0])[:, None]
-    res = WheelSoilModel(options=opts).evaluate(np.linspace(-0.8, 1.0, 19)[None, :], loads)
+    res = WheelModel(options=opts).evaluate(np.linspace(-0.8, 1.0, 19)[None, :], loads)
     assert np.all(np.abs(res.vertical_force_N / loads - 1.0) < 0.01)
 
 
 def test_without_balance_the_printed_procedure_does_not_carry_the_load():
     # The paper's procedure never enforces eq. (3): the imbalance is reported, not hidden.
-    res = WheelSoilModel().evaluate(0.5, 24.5)
+    res = WheelModel().evaluate(0.5, 24.5)
     assert abs(float(res.vertical_force_N) / 24.5 - 1.0) > 0.2
 
 
-def _reference(model: WheelSoilModel, slip: float, load: float):
+def _reference(model: WheelModel, slip: float, load: float):
     """Eqs. (2)–(6) integrated by adaptive quadrature, at the model's contact angles."""
-    p = model.parameter_arrays()
+    p = model.kernel_inputs()
     r, b, n = p["radius_m"], p["width_m"], p["n"]
     bekker = p["kc_N_m_n1"] / b + p["kphi_N_m_n2"]
     res = model.evaluate(slip, load)
@@ -107,7 +103,7 @@ def _reference(model: WheelSoilModel, slip: float, load: float):
                                      ModelOptions(exit_angle="negated")],
                          ids=["default", "mirror", "negated"])
 def test_quadrature_matches_adaptive_reference_to_0p1_percent(options):
-    model = WheelSoilModel(options=options)
+    model = WheelModel(options=options)
     for slip, load in itertools.product(np.linspace(-0.9, 1.0, 9), (5.0, 24.5, 61.3, 150.0)):
         ref, res = _reference(model, float(slip), load)
         assert float(res.torque_Nm) == pytest.approx(ref["torque_Nm"], rel=1e-3)
@@ -117,8 +113,8 @@ def test_quadrature_matches_adaptive_reference_to_0p1_percent(options):
 
 
 def test_static_sinkage_solves_equation_10():
-    model = WheelSoilModel()
-    p = model.parameter_arrays()
+    model = WheelModel()
+    p = model.kernel_inputs()
     r, b, n = p["radius_m"], p["width_m"], p["n"]
     bekker = p["kc_N_m_n1"] / b + p["kphi_N_m_n2"]
     for load in (1.0, 24.5, 34.3, 61.3, 200.0):
@@ -134,15 +130,15 @@ def test_static_table_for_hot_loops_is_within_1e_5_of_the_solver():
     soil, wheel = PAPER_DRY_SAND.soil, PAPER_DRY_SAND.wheel
     bekker = soil.kc_N_m_n1 / wheel.width_m + soil.kphi_N_m_n2
     log_w, log_theta, _ = static_table(bekker, wheel.radius_m, wheel.width_m, soil.n, 0,
-                                       _GL_STATIC_NODES, _GL_STATIC_WEIGHTS)
+                                       GL_STATIC_NODES, GL_STATIC_WEIGHTS)
     for load in np.geomspace(0.01, 500.0, 97):
         exact = static_contact_angle(load, bekker, wheel.radius_m, wheel.width_m, soil.n, 0,
-                                     _GL_STATIC_NODES, _GL_STATIC_WEIGHTS)
+                                     GL_STATIC_NODES, GL_STATIC_WEIGHTS)
         assert table_contact_angle(load, log_w, log_theta) == pytest.approx(exact, rel=1e-5)
 
 
 def test_kinetic_sinkage_is_c2_times_slip_and_sets_the_entry_angle():
-    model = WheelSoilModel()
+    model = WheelModel()
     res = model.evaluate(SLIPS, 24.5)
     np.testing.assert_allclose(res.sinkage_kinetic_m, PAPER_DRY_SAND.soil.c2_m * SLIPS)
     r = PAPER_DRY_SAND.wheel.radius_m
@@ -155,21 +151,21 @@ def test_kinetic_sinkage_is_c2_times_slip_and_sets_the_entry_angle():
 
 @pytest.mark.parametrize("mode,sign", [("literal", 1.0), ("negated", -1.0), ("rebound", -0.1)])
 def test_exit_angle_readings(mode, sign):
-    res = WheelSoilModel(options=ModelOptions(exit_angle=mode)).evaluate(0.3, 24.5)
+    res = WheelModel(options=ModelOptions(exit_angle=mode)).evaluate(0.3, 24.5)
     assert float(res.theta_r_rad) == pytest.approx(sign * 1.1 * float(res.theta_f_rad)
                                                    if mode != "rebound" else
                                                    -0.1 * float(res.theta_f_rad))
 
 
 def test_literal_reading_folds_the_contact_patch_and_loses_the_traction():
-    literal = WheelSoilModel(options=LITERAL).evaluate(SLIPS, 24.5)
-    ours = WheelSoilModel().evaluate(SLIPS, 24.5)
+    literal = WheelModel(options=LITERAL).evaluate(SLIPS, 24.5)
+    ours = WheelModel().evaluate(SLIPS, 24.5)
     assert np.all(literal.theta_r_rad > literal.theta_f_rad)
     assert literal.drawbar_pull_N.max() < 0.2 * ours.drawbar_pull_N.max()
 
 
 def test_braking_gives_negative_drawbar_pull_and_torque():
-    res = WheelSoilModel().evaluate(np.linspace(-1.0, -0.05, 20), 24.5)
+    res = WheelModel().evaluate(np.linspace(-1.0, -0.05, 20), 24.5)
     assert np.all(res.drawbar_pull_N < 0)
     # A towed wheel still needs a little torque to roll: it turns negative past s ≈ −0.07.
     assert np.all(res.torque_Nm[res.slip <= -0.1] < 0)
@@ -177,7 +173,7 @@ def test_braking_gives_negative_drawbar_pull_and_torque():
 
 
 def test_vectorised_matches_pointwise():
-    model = WheelSoilModel()
+    model = WheelModel()
     grid = model.evaluate(SLIPS[:, None], np.array([24.5, 34.3])[None, :])
     for i in (0, 37, 100):
         for j, load in enumerate((24.5, 34.3)):

@@ -10,8 +10,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from protocol import WHEELS, decode, encode
-from rover_hil.station import Recorder, log_columns
-from rover_hil.station.recorder import ERROR_COUNTERS
+from rover_hil.host.recorder import ERROR_COUNTERS, Recorder, log_columns
 
 
 def _rows(text: str) -> list[dict[str, str]]:

@@ -9,8 +9,10 @@ import numpy as np
 import pytest
 
 from protocol import MESSAGES, WHEELS, decode, encode
-from rover_hil.control import ConstantDuty
-from rover_hil.station import Recorder, Station, StationConfig, StationError, observation_from
+from rover_hil.host.control import ConstantDuty
+from rover_hil.host.observation import observation_from
+from rover_hil.host.recorder import Recorder
+from rover_hil.host.station import Station, StationConfig, StationError
 from rover_hil.transport import SerialTransport, Transport, TransportError
 
 
@@ -132,7 +134,7 @@ class BoardsInProcess(Transport):
 ])
 def test_the_station_polls_for_replies_only_while_they_come_that_fast(monkeypatch, delay_s,
                                                                       busy_wait, cpus, polled):
-    from rover_hil.station import station as station_module
+    from rover_hil.host import station as station_module
 
     monkeypatch.setattr(station_module, "usable_cpus", lambda: cpus)
     transport = BoardsInProcess(delay_s)

@@ -12,7 +12,7 @@ code instead of compiling it under TCG (minutes).
 
 What ``all`` does, in order, on one emulator:
 
-1. closed loop: ``python -m can.logger`` captures vcan0 while ``python -m rover_hil.station``
+1. closed loop: ``python -m can.logger`` captures vcan0 while ``python -m rover_hil drive``
    (speed control, lockstep) drives for ``--duration`` s of board time with its CSV log and
    its own python-can ``--can-log``; the host's watchdog is off (0), so that the host
    leaving trips nothing;
@@ -307,7 +307,7 @@ class ClosedLoop:
             self.logger = subprocess.Popen(
                 [self.python, "-m", "can.logger", "-i", INTERFACE, "-c", CHANNEL, "-f", str(self.capture)],
                 stdin=subprocess.DEVNULL, stdout=out, stderr=subprocess.STDOUT)
-        command = [self.python, "-m", "rover_hil.station", "--ready-file", str(self.gate),
+        command = [self.python, "-m", "rover_hil", "drive", "--ready-file", str(self.gate),
                    "--ready-timeout", repr(START_TIMEOUT_S),
                    "--duration", repr(self.duration_s), "--controller", "speed", "--json",
                    "--log", str(self.folder / "link.csv"), "--can-log", str(self.folder / "host.log"),
@@ -366,8 +366,9 @@ def watchdog(timeout_s: float, silence_s: float) -> dict:
     """A host that connects, drives, goes silent: one FAULT. Then the fault is latched (a
     SET_DUTY is refused) until a second host connects (CONFIGURE clears it)."""
     from protocol import WHEELS, DriverStatus, ErrorCode, FaultFlags
-    from rover_hil.control import ConstantDuty
-    from rover_hil.station import Recorder, Station, StationConfig
+    from rover_hil.host.control import ConstantDuty
+    from rover_hil.host.recorder import Recorder
+    from rover_hil.host.station import Station, StationConfig
     from rover_hil.transport.can_bus import CanTransport, resolve_can_config
 
     report: dict = {"timeout_s": timeout_s}
@@ -527,7 +528,7 @@ def run_all(duration_s: float, watchdog_s: float) -> tuple[dict, list[str]]:
     report["numba"] = {"cache_dir": os.environ.get("NUMBA_CACHE_DIR"),
                        "cpu_name": os.environ.get("NUMBA_CPU_NAME"), "files_before": len(cache_before)}
     emulator_out = folder / "emulator.out"
-    command = [python, "-m", "firmware_sim", "--link", "can", "--can-interface", INTERFACE,
+    command = [python, "-m", "rover_hil", "emulate", "--link", "can", "--can-interface", INTERFACE,
                "--can-channel", CHANNEL, "--lockstep", "--terrain", "flat", "--seed", "0",
                "--ready-file", str(ready_file), "--truth-log", str(folder / "truth.csv"),
                "--stats-file", str(stats_file), "--can-log", str(folder / "boards.log")]
@@ -557,7 +558,7 @@ def run_all(duration_s: float, watchdog_s: float) -> tuple[dict, list[str]]:
         import can  # noqa: F401
         import cantools  # noqa: F401
 
-        import rover_hil.station  # noqa: F401
+        import rover_hil.host.station  # noqa: F401
 
         timings["checker_imports"] = round(time.monotonic() - importing, 3)
         report["closed_loop"] = loop.report

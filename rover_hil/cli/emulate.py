@@ -1,0 +1,113 @@
+"""``rover-hil emulate``: the emulated boards and their plant, on a pty or a serial port.
+
+Defined here rather than in ``rover_hil.cli`` so that ``python -m firmware_sim`` starts
+the boards without importing the rest of the command line (and its numba start-up):
+the same command either way.
+"""
+
+from __future__ import annotations
+
+import json
+
+import click
+
+from firmware_sim.config import BoardConfig
+from firmware_sim.emulator import EmulatorError, ServeOptions, serve
+from rover_hil.cli.can_options import can_bus_options, can_settings_from
+
+
+@click.command()
+@click.option("--link", type=click.Choice(("serial", "can")), default="serial", show_default=True,
+              help="The host link: RS-232C frames on a serial port or pty, or CAN frames on a "
+                   "python-can bus (with no --can-interface: an emulated SLCAN USB-CAN adapter "
+                   "on a new pty, for python-can's slcan driver).")
+@click.option("--pty", "use_pty", is_flag=True,
+              help="Listen on a new pseudo-terminal (the default); prints its /dev/pts/N.")
+@click.option("--port", default=None, metavar="PATH",
+              help="Serve on this serial device or pyserial URL instead of a pty.")
+@click.option("--baud", type=click.IntRange(min=50, max=4_000_000), default=115_200,
+              show_default=True, help="Line rate, 8N1.")
+@click.option("--pace/--no-pace", default=None,
+              help="Pace bytes at the baud rate (CAN: frames at the bitrate). Default: on for "
+                   "a pty, off for --port (a UART paces itself); CAN: on in realtime, off in "
+                   "lockstep.")
+@click.option("--lockstep/--realtime", "lockstep", default=False, show_default=True,
+              help="Lockstep: the plant advances one control period per SET_DUTY, as fast as "
+                   "the loop goes, reproducible with a seed. Realtime: the plant follows the "
+                   "wall clock.")
+@click.option("--terrain", default="flat", show_default=True,
+              help="flat, slope:ANGLE_DEG[:START_X_M], hump[:HEIGHT_M[:SIDE]], or a scenario "
+                   "(fig12, fig12-steep, hump or a .toml file) whose terrain to use.")
+@click.option("--scenario", default=None, metavar="NAME|FILE",
+              help="Same as --terrain NAME|FILE: the scenario's terrain.")
+@click.option("--suspension", type=click.Choice(("bogie", "rigid")), default="bogie",
+              show_default=True)
+@click.option("--seed", type=click.IntRange(min=0), default=0, show_default=True,
+              help="Seed of the sensor noise and biases.")
+@click.option("--control-period", type=click.FloatRange(min=0.001, max=1.0), default=0.01,
+              show_default=True, help="Lockstep period (s) when the host asks for telemetry rate 0.")
+@click.option("--telemetry-rate", type=click.FloatRange(min=0.0, max=1000.0), default=None,
+              help="Power-up telemetry rate (Hz): default 50 in realtime, 0 in lockstep; the "
+                   "host's CONFIGURE sets it.")
+@click.option("--watchdog", type=click.FloatRange(min=0.0, max=65.535), default=0.25,
+              show_default=True, help="Power-up watchdog timeout (s); CONFIGURE sets it.")
+@click.option("--busy-wait/--no-busy-wait", default=None,
+              help="Poll instead of sleeping while an answer is due within 2 ms (the plant's "
+                   "reply, the host's next command), the boards and the plant kept to one "
+                   "CPU: a faster loop for a CPU's worth of polling. Default: on in lockstep "
+                   "without pacing, where two or more CPUs are usable. Turn it off for runs "
+                   "that share the CPUs (a sweep).")
+@click.option("--response-time", type=click.FloatRange(min=0.0, max=1.0),
+              default=BoardConfig.response_time_s, show_default=True,
+              help="Paced: the firmware's time (s) from a command's last byte to its answer's "
+                   "first, however long the plant process takes.")
+@click.option("--truth-log", type=click.Path(dir_okay=False), default=None,
+              help="Write the plant's ground truth (CSV) here.")
+@click.option("--ready-file", type=click.Path(dir_okay=False), default=None,
+              help='Write {"port", "pid", "plant_pid", ...} as JSON here once accepting bytes.')
+@click.option("--stats-file", type=click.Path(dir_okay=False), default=None,
+              help="Write the boards' counters as JSON here on exit.")
+@click.option("--model", "model", default=None, metavar="FILE",
+              help="Run the plant with this fitted wheel model (the model.json of "
+                   "`rover-hil discrepancy ... --out DIR`): its parameters, options and "
+                   "physical effects. Default: the paper's dry sand, no effects.")
+@can_bus_options
+@click.option("--json", "as_json", is_flag=True, help="Print the exit statistics as JSON.")
+def emulate(link, use_pty, port, baud, pace, lockstep, terrain, scenario, suspension, seed,
+            control_period, telemetry_rate, watchdog, busy_wait, response_time, truth_log,
+            ready_file, stats_file, model, as_json, **can_kwargs):
+    """Emulated rover boards and the plant behind them, until SIGINT or SIGTERM."""
+    can_settings = can_settings_from(can_kwargs)
+    if use_pty and port:
+        raise click.UsageError("give either --pty or --port, not both")
+    if link == "can" and (use_pty or port):
+        raise click.UsageError("--pty and --port are for --link serial; a CAN bus is "
+                               "--can-interface/--can-channel")
+    if link == "serial" and can_settings.any_given:
+        raise click.UsageError("the --can-* options need --link can")
+    if scenario is not None:
+        terrain = scenario
+    try:
+        config = BoardConfig(time_mode="lockstep" if lockstep else "realtime",
+                             control_period_s=control_period, telemetry_rate_hz=telemetry_rate,
+                             watchdog_timeout_s=watchdog, seed=seed,
+                             response_time_s=response_time)
+    except ValueError as exc:
+        raise click.UsageError(str(exc)) from None
+    options = ServeOptions(port=port, baud=baud, pace=pace, terrain=terrain,
+                           suspension=suspension, truth_log=truth_log, ready_file=ready_file,
+                           stats_file=stats_file, link=link, can=can_settings, model=model,
+                           busy_wait=busy_wait)
+    try:
+        stats = serve(config, options, announce=lambda text: click.echo(text))
+    except EmulatorError as exc:
+        raise click.ClickException(str(exc)) from None
+    if as_json:
+        click.echo(json.dumps(stats))
+    elif stats:
+        board = stats["board"]
+        click.echo(f"stopped: {board['frames_rx']} frames in, {board['frames_tx']} out, "
+                   f"board time {stats['board_time_s']:.3f} s")
+
+
+commands = [emulate]

@@ -1,0 +1,175 @@
+"""The rover's travel velocity, three ways — the quantity slip estimation hinges on.
+
+- ``external``: the paper's experiment measured it with an external sensor; the board
+  forwards that reading, flagged as not on-board.
+- ``imu``: what the paper proposes for on-board use: integrate the forward
+  accelerometer after removing gravity with the inclinometer,
+  v̇ = f_x − g·sin(pitch). Integration drifts, so the estimator (1) learns the
+  accelerometer bias while the rover stands still at start-up, (2) resets to zero
+  whenever every wheel has stopped (a zero-velocity update), and (3) never lets the
+  estimate exceed the fastest wheel's rim speed, which a driven rover cannot outrun.
+- ``fused``: a two-state Kalman filter (velocity, accelerometer bias) that predicts
+  with the accelerometer and corrects with wheel odometry, one-sidedly: a driven rover
+  cannot travel faster than its slowest wheel's rim, so odometry below the prediction
+  is a measurement, while odometry above it (wheels that may be slipping — on a slope
+  they all slip alike, and their speeds then say nothing about the travel) is ignored.
+  At rest odometry pins the velocity at zero, which is how the bias is learnt.
+
+Accelerometer convention (the boards'): specific force in the body frame, x forward,
+y left, z up, so a rover at rest on level ground reads (0, 0, +g).
+"""
+
+from __future__ import annotations
+
+from abc import ABC, abstractmethod
+
+import numpy as np
+
+from rover_hil.host.observation import Observation
+from rover_hil.units import GRAVITY_M_S2
+
+STOPPED_RAD_S = 0.02  # every wheel slower than this: the rover is standing still
+
+
+class VelocityEstimator(ABC):
+    name = "velocity"
+
+    def __init__(self, wheel_radius_m: float = 0.09):
+        self.wheel_radius_m = float(wheel_radius_m)
+        self.reset()
+
+    def reset(self) -> None:
+        self.velocity_m_s = 0.0
+
+    @property
+    def ready(self) -> bool:
+        """False while the estimator still needs the rover to stand still (to learn an
+        accelerometer bias); a controller should hold the wheels until then."""
+        return True
+
+    @abstractmethod
+    def update(self, observation: Observation, dt_s: float) -> float:
+        """Travel velocity (m/s) after this telemetry frame."""
+
+    def _forward_acceleration(self, observation: Observation) -> float:
+        return float(observation.accel_m_s2[0]) - GRAVITY_M_S2 * np.sin(observation.incline_pitch_rad)
+
+    def _stopped(self, observation: Observation) -> bool:
+        return bool(np.all(np.abs(observation.omega_rad_s) < STOPPED_RAD_S))
+
+
+class ExternalVelocity(VelocityEstimator):
+    name = "external"
+
+    def update(self, observation: Observation, dt_s: float) -> float:
+        # An invalid reading keeps the last one: the sensor drops out, the rover does not stop.
+        if observation.external_velocity_m_s is not None:
+            self.velocity_m_s = float(observation.external_velocity_m_s)
+        return self.velocity_m_s
+
+
+class ImuVelocity(VelocityEstimator):
+    name = "imu"
+
+    def __init__(self, wheel_radius_m: float = 0.09, calibration_samples: int = 20):
+        self.calibration_samples = int(calibration_samples)
+        super().__init__(wheel_radius_m)
+
+    def reset(self) -> None:
+        super().reset()
+        self.bias_m_s2 = 0.0
+        self._calibration: list[float] = []
+        self._calibrating = True
+        self._last_accel: float | None = None
+
+    @property
+    def ready(self) -> bool:
+        return not self._calibrating
+
+    def update(self, observation: Observation, dt_s: float) -> float:
+        accel = self._forward_acceleration(observation)
+        stopped = self._stopped(observation)
+        if self._calibrating:
+            if stopped and len(self._calibration) < self.calibration_samples:
+                self._calibration.append(accel)
+            else:
+                self._calibrating = False
+                if self._calibration:
+                    self.bias_m_s2 = float(np.mean(self._calibration))
+        previous = accel if self._last_accel is None else self._last_accel
+        self._last_accel = accel
+        if stopped:
+            self.velocity_m_s = 0.0
+            return self.velocity_m_s
+        # Trapezoidal: the acceleration is sampled once per frame and changes in between.
+        self.velocity_m_s += (0.5 * (previous + accel) - self.bias_m_s2) * dt_s
+        rim_max = self.wheel_radius_m * float(np.max(observation.omega_rad_s))
+        if rim_max >= 0.0:
+            self.velocity_m_s = min(self.velocity_m_s, rim_max)
+        return self.velocity_m_s
+
+
+class FusedVelocity(VelocityEstimator):
+    name = "fused"
+
+    def __init__(self, wheel_radius_m: float = 0.09, accel_noise_m_s2: float = 0.05,
+                 bias_walk_m_s3: float = 0.002, odometry_noise_m_s: float = 0.01,
+                 settle_samples: int = 20):
+        self.settle_samples = int(settle_samples)
+        self.accel_noise = float(accel_noise_m_s2)
+        self.bias_walk = float(bias_walk_m_s3)
+        self.odometry_noise = float(odometry_noise_m_s)
+        super().__init__(wheel_radius_m)
+
+    def reset(self) -> None:
+        super().reset()
+        self.state = np.zeros(2)  # velocity, accelerometer bias
+        self.covariance = np.diag([1e-4, 0.05**2])
+        self._samples = 0
+
+    @property
+    def ready(self) -> bool:
+        # The bias is observable only while odometry pins the velocity at zero.
+        return self._samples >= self.settle_samples
+
+    def update(self, observation: Observation, dt_s: float) -> float:
+        self._samples += 1
+        accel = self._forward_acceleration(observation)
+        f = np.array([[1.0, -dt_s], [0.0, 1.0]])
+        self.state = f @ self.state + np.array([accel * dt_s, 0.0])
+        q = np.diag([(self.accel_noise * dt_s) ** 2, (self.bias_walk * dt_s) ** 2])
+        self.covariance = f @ self.covariance @ f.T + q
+
+        rims = self.wheel_radius_m * np.asarray(observation.omega_rad_s, dtype=float)
+        odometry = float(rims.min())
+        if self._stopped(observation):
+            noise = 1e-4  # at rest: the velocity is known, and so the bias is learnt
+        elif odometry < self.state[0]:
+            noise = self.odometry_noise  # the bound is active: faster than every wheel
+        else:
+            noise = None  # wheels ahead of the estimate may be slipping: no information
+        if noise is not None:
+            h = np.array([1.0, 0.0])
+            innovation = odometry - self.state[0]
+            s = float(h @ self.covariance @ h) + noise**2
+            gain = self.covariance @ h / s
+            self.state = self.state + gain * innovation
+            self.covariance = (np.eye(2) - np.outer(gain, h)) @ self.covariance
+        self.velocity_m_s = float(self.state[0])
+        return self.velocity_m_s
+
+
+VELOCITY_SOURCES = {
+    "external": ExternalVelocity,
+    "imu": ImuVelocity,
+    "fused": FusedVelocity,
+}
+
+
+def make_velocity_estimator(source: str, wheel_radius_m: float = 0.09) -> VelocityEstimator:
+    try:
+        return VELOCITY_SOURCES[source](wheel_radius_m)
+    except KeyError:
+        raise ValueError(
+            f"unknown velocity source {source!r}; choose one of {', '.join(VELOCITY_SOURCES)}"
+        ) from None

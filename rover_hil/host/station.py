@@ -1,0 +1,452 @@
+"""The host station: handshake, then a loop driven by telemetry arrival.
+
+The station handles messages; the transport's ``wire_format`` (serial frames or CAN
+frames, `protocol.wire_format`) is the only thing that differs between the RS-232C and
+the CAN link.
+
+Start-up: flush stale input, send IDENTIFY_REQUEST (on a serial link preceded by one 0x00
+to flush the board's receiver) until IDENTIFY_RESPONSE comes, then CONFIGURE (telemetry rate,
+watchdog timeout) until ACK. Then the loop: each TELEMETRY becomes an `Observation`, the
+controller turns it into four duties, and a SET_DUTY goes back at once; the log rows are
+written after the command is out, while the boards work.
+
+With telemetry rate 0 (request/response, and the way a lockstep board is driven) every
+SET_DUTY is answered by one TELEMETRY with the same ``cycle``; a TELEMETRY for an older
+cycle is a late reply (logged, not acted on); the station polls for each reply for up to
+``REPLY_POLL_S`` while replies come that fast (``StationConfig.busy_wait``), and sleeps
+otherwise. With a rate > 0 the boards stream, and if several TELEMETRY frames arrive
+together only the newest drives the controller (the others are logged as
+``stale_telemetry``). If no TELEMETRY comes within the reply
+timeout the last command is sent again (``reply_timeout``); after ``give_up_s`` of
+silence the run fails.
+
+The run ends after ``duration_s`` of *board* time (simulated time in lockstep), with a
+final SET_DUTY of zero duties (its reply is waited for, with rate 0), so that two
+lockstep runs with one seed give the same log.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass
+
+import numpy as np
+
+from protocol import (
+    DUTY_FIELDS,
+    PROTOCOL_VERSION,
+    STEER_SETPOINT_FIELDS,
+    ErrorCode,
+    FaultFlags,
+)
+from rover_hil.host.control import Controller
+from rover_hil.host.observation import observation_from
+from rover_hil.host.recorder import Recorder
+from rover_hil.transport import Transport, TransportError
+from rover_hil.transport.polling import read_soon, usable_cpus
+
+READ_SIZE = 4096
+# Reads wait at most this long, always the same: changing a pyserial timeout reconfigures
+# the port (a tcsetattr per call), which would cost the control loop more than it waits.
+POLL_S = 0.02
+# With telemetry rate 0 the reply to each command is polled for (up to this long) while
+# replies keep coming within it, as from emulated boards in unpaced lockstep: sleeping and
+# being woken costs such a loop more than its own work (rover_hil.transport.polling).
+REPLY_POLL_S = 0.002
+_TIME_WRAP_S = (1 << 32) / 100_000  # TELEMETRY time_s is a u32 of 10 µs ticks
+
+
+class StationError(Exception):
+    """A run that cannot start or go on; one sentence for the user."""
+
+
+
+
+@dataclass(frozen=True)
+class StationConfig:
+    telemetry_rate_hz: float = 0.0
+    watchdog_timeout_s: float = 0.25
+    connect_timeout_s: float = 3.0
+    identify_retry_s: float = 0.5
+    reply_timeout_s: float = 0.5
+    give_up_s: float = 5.0
+    on_fault: str = "stop"  # or "reconfigure": clear the latched fault and carry on
+    # Poll for replies (see REPLY_POLL_S): None, while they come that fast and two CPUs
+    # are usable; True, always; False, never.
+    busy_wait: bool | None = None
+    steering_rad: tuple[float, float, float, float] = (0.0, 0.0, 0.0, 0.0)
+
+    def __post_init__(self):
+        if not 0.0 <= self.telemetry_rate_hz <= 1000.0:
+            raise ValueError(f"telemetry rate {self.telemetry_rate_hz} Hz outside [0, 1000]")
+        if not 0.0 <= self.watchdog_timeout_s <= 65.535:
+            raise ValueError(f"watchdog timeout {self.watchdog_timeout_s} s outside [0, 65.535]")
+        if self.on_fault not in ("stop", "reconfigure"):
+            raise ValueError("on_fault must be 'stop' or 'reconfigure'")
+        for name in ("connect_timeout_s", "identify_retry_s", "reply_timeout_s", "give_up_s"):
+            if not getattr(self, name) > 0:
+                raise ValueError(f"{name} must be positive")
+        if self.give_up_s <= self.reply_timeout_s:
+            raise ValueError("give_up_s must be longer than reply_timeout_s")
+
+
+class Station:
+    def __init__(self, transport: Transport, controller: Controller, recorder: Recorder,
+                 config: StationConfig = StationConfig(), progress=None):
+        self.transport = transport
+        self.wire_format = transport.wire_format
+        if recorder.wire_format.name != self.wire_format.name:
+            raise ValueError(f"the recorder decodes {recorder.wire_format.name} frames, the "
+                             f"transport carries {self.wire_format.name} frames")
+        # progress(board_seconds_done, board_seconds_total), called about once a second.
+        self.progress = progress
+        self._next_progress_wall_s = 0.0
+        self.controller = controller
+        self.recorder = recorder
+        self.config = config
+        self.identity: dict | None = None
+        self.seq = 0
+        self.cycle = 0
+        self.control_cycles = 0
+        self.telemetry_rx = 0
+        self.reply_timeouts = 0
+        self.late_replies = 0
+        self.stale_telemetry = 0
+        self.reconfigurations = 0
+        self.stopped_by: str | None = None
+        self._reconfigured_seq: int | None = None
+        self.fault: dict | None = None
+        self.first_time_s: float | None = None
+        self.last_time_s: float | None = None
+        self._time_offset_s = 0.0
+        self._raw_last_time_s: float | None = None
+        self._previous_time_s: float | None = None
+        self._wall_start: float | None = None
+        self._wall_end: float | None = None
+        self._last_duties = np.zeros(4)
+        self._steering = tuple(float(s) for s in config.steering_rad)
+        self._sent_at = 0.0
+        self.reply_polls = 0  # replies waited for by polling
+
+    # ---- low level -----------------------------------------------------------------------
+
+    def _write(self, wire: bytes, diagnostics=None) -> None:
+        try:
+            self.transport.write(wire)
+        except TransportError as exc:
+            raise StationError(str(exc)) from None
+        self.recorder.sent(wire, diagnostics=diagnostics)
+
+    def _send(self, name: str, fields: dict, diagnostics=None) -> int:
+        seq = self.seq
+        self._write(self.wire_format.encode(name, fields, seq), diagnostics)
+        self.seq = (seq + 1) & 0xFFFF
+        return seq
+
+    def _read(self, timeout_s: float, poll_s: float = 0.0) -> list:
+        try:
+            if poll_s > 0.0:
+                now = time.monotonic()
+                data = read_soon(self.transport.read, READ_SIZE, now + poll_s, now + timeout_s)
+            else:
+                data = self.transport.read(READ_SIZE, timeout_s)
+        except TransportError as exc:
+            raise StationError(str(exc)) from None
+        return self.recorder.receive(data)
+
+    def _set_duty(self, duties, diagnostics=None) -> None:
+        self.cycle = (self.cycle + 1) & 0xFFFFFFFF
+        fields = {"cycle": self.cycle}
+        fields.update(zip(DUTY_FIELDS, duties, strict=True))
+        fields.update(zip(STEER_SETPOINT_FIELDS, self._steering, strict=True))
+        self._send("SET_DUTY", fields, diagnostics)
+        self._sent_at = time.monotonic()
+
+    # ---- start-up ------------------------------------------------------------------------
+
+    def connect(self) -> dict:
+        """IDENTIFY then CONFIGURE; returns the board's identity."""
+        config, recorder, name = self.config, self.recorder, self.transport.name
+        try:
+            self.transport.reset_input()
+        except TransportError as exc:
+            raise StationError(str(exc)) from None
+        # A board that streams may be mid-frame: its tail is not a link error.
+        recorder.join_stream()
+        self._wall_start = time.monotonic()
+        deadline = self._wall_start + config.connect_timeout_s
+        next_try = 0.0
+        identity = None
+        while identity is None:
+            now = time.monotonic()
+            if now >= deadline:
+                recorder.flush()
+                raise StationError(self._silence_reason(name, config.connect_timeout_s))
+            if now >= next_try:
+                self._write_idle()
+                self._send("IDENTIFY_REQUEST", {})
+                next_try = now + config.identify_retry_s
+            for frame in self._read(min(next_try, deadline) - now):
+                if frame.msg_type == "IDENTIFY_RESPONSE":
+                    identity = dict(frame.fields)
+            recorder.flush()
+        if identity["protocol_version"] != PROTOCOL_VERSION:
+            raise StationError(f"the board on {name} speaks protocol version "
+                               f"{identity['protocol_version']}, this host {PROTOCOL_VERSION}")
+        self.identity = identity
+        self._configure()
+        return identity
+
+    def _write_idle(self) -> None:
+        idle = self.wire_format.idle
+        if idle is None:
+            return
+        try:
+            self.transport.write(idle)
+        except TransportError as exc:
+            raise StationError(str(exc)) from None
+        self.recorder.sent_idle(len(idle))
+
+    def _silence_reason(self, name: str, waited_s: float) -> str:
+        summary = self.recorder.summary()
+        if self.wire_format.name == "can" and summary["frames_rx"] == 0:
+            node = self.wire_format.board_node
+            seen = summary["foreign_frames"] + summary["can_frames_rx"]
+            traffic = (f"{seen} frames were on the bus, none from board node {node}"
+                       if seen else "nothing was on the bus")
+            return (f"no board node {node} answered on {name} within {waited_s:g} s ({traffic}): "
+                    "is a board, or `rover-hil emulate --link can`, on that bus, at this bitrate "
+                    "and node number?")
+        if summary["bytes_rx"] == 0:
+            return (f"nothing answered on {name} within {waited_s:g} s: is a board, or "
+                    "`rover-hil emulate`, running on that port, at this baud rate?")
+        if summary["frames_rx"] == 0:
+            return (f"{summary['bytes_rx']} bytes arrived on {name} but none formed a valid frame: "
+                    "check the baud rate (--baud) and that a rover-hil board is on that port")
+        return (f"the device on {name} sends frames but did not answer IDENTIFY_REQUEST "
+                f"within {waited_s:g} s")
+
+    def _configure(self) -> None:
+        config, recorder = self.config, self.recorder
+        fields = {"telemetry_rate_hz": config.telemetry_rate_hz,
+                  "watchdog_timeout_s": config.watchdog_timeout_s}
+        deadline = time.monotonic() + config.connect_timeout_s
+        while True:
+            seq = self._send("CONFIGURE", fields)
+            retry = time.monotonic() + config.identify_retry_s
+            while (now := time.monotonic()) < min(retry, deadline):
+                for frame in self._read(min(retry, deadline) - now):
+                    f = frame.fields
+                    if frame.msg_type == "ACK" and f["acked_seq"] == seq:
+                        recorder.flush()
+                        return
+                    if frame.msg_type == "NACK" and f["rejected_seq"] == seq:
+                        recorder.flush()
+                        code = _error_name(f["error_code"])
+                        raise StationError(
+                            f"the board rejected CONFIGURE (telemetry {config.telemetry_rate_hz:g} Hz, "
+                            f"watchdog {config.watchdog_timeout_s:g} s): {code}")
+                recorder.flush()
+            if time.monotonic() >= deadline:
+                raise StationError(f"the board on {self.transport.name} did not acknowledge "
+                                   f"CONFIGURE within {config.connect_timeout_s:g} s")
+
+    # ---- the loop ------------------------------------------------------------------------
+
+    def _board_time(self, raw_s: float) -> float:
+        if self._raw_last_time_s is not None and raw_s < self._raw_last_time_s - _TIME_WRAP_S / 2:
+            self._time_offset_s += _TIME_WRAP_S
+        self._raw_last_time_s = raw_s
+        return raw_s + self._time_offset_s
+
+    def run(self, duration_s: float, max_cycles: int | None = None) -> dict:
+        """Control for ``duration_s`` of board time (or ``max_cycles``); return the summary."""
+        if self.identity is None:
+            self.connect()
+        if not duration_s > 0 and max_cycles is None:
+            raise ValueError("give a positive duration or max_cycles")
+        config, recorder, controller = self.config, self.recorder, self.controller
+        lockstep_replies = config.telemetry_rate_hz == 0
+        # Polled from the first reply on, while each came within the poll (auto).
+        may_poll = lockstep_replies and (config.busy_wait if config.busy_wait is not None
+                                         else usable_cpus() >= 2)
+        reply_poll_s = REPLY_POLL_S if may_poll else 0.0
+        controller.reset()
+        self._set_duty(self._last_duties)  # start the exchange (answered with rate 0)
+        recorder.flush()
+        last_progress = time.monotonic()
+        reply_deadline = last_progress + config.reply_timeout_s
+        try:
+            while True:
+                frames = self._read(POLL_S, reply_poll_s)
+                latest = None
+                for frame in frames:
+                    kind = frame.msg_type
+                    if kind == "TELEMETRY":
+                        self.telemetry_rx += 1
+                        if lockstep_replies and frame.fields["cycle"] != self.cycle:
+                            self.late_replies += 1
+                            recorder.event("late_reply", fields={"cycle": frame.fields["cycle"]})
+                            continue
+                        if latest is not None:
+                            self.stale_telemetry += 1
+                            recorder.event("stale_telemetry", fields={"cycle": latest.fields["cycle"]})
+                        latest = frame
+                    elif kind == "FAULT" or (kind == "NACK" and frame.fields["error_code"]
+                                             == ErrorCode.BAD_STATE and self._fresh(frame)):
+                        self._on_fault(frame)
+                        if self.stopped_by:
+                            return self.summary()
+                        latest = None
+                        last_progress = time.monotonic()
+                        reply_deadline = last_progress + config.reply_timeout_s
+                        break
+                if latest is not None:
+                    if reply_poll_s:
+                        self.reply_polls += 1
+                    if may_poll and config.busy_wait is None:
+                        came_in_s = time.monotonic() - self._sent_at
+                        reply_poll_s = REPLY_POLL_S if came_in_s <= REPLY_POLL_S else 0.0
+                    time_s = self._board_time(latest.fields["time_s"])
+                    if self.first_time_s is None:
+                        self.first_time_s = time_s
+                    self.last_time_s = time_s
+                    done = (time_s - self.first_time_s >= duration_s - 1e-9 or
+                            (max_cycles is not None and self.control_cycles >= max_cycles))
+                    if done:
+                        break
+                    if self.progress is not None and time.monotonic() >= self._next_progress_wall_s:
+                        self.progress(time_s - self.first_time_s, duration_s)
+                        self._next_progress_wall_s = time.monotonic() + 1.0
+                    previous = self._previous_time_s
+                    dt_s = 0.0 if previous is None else time_s - previous
+                    self._previous_time_s = time_s
+                    duties = self._checked(controller.update(observation_from(latest.fields, time_s),
+                                                             dt_s))
+                    self._set_duty(duties, controller.diagnostics())
+                    self.control_cycles += 1
+                    self._last_duties = duties
+                    last_progress = time.monotonic()
+                    reply_deadline = last_progress + config.reply_timeout_s
+                elif time.monotonic() >= reply_deadline:
+                    if time.monotonic() - last_progress >= config.give_up_s:
+                        recorder.flush()
+                        raise StationError(f"the board on {self.transport.name} stopped answering: "
+                                           f"no telemetry for {config.give_up_s:g} s")
+                    self.reply_timeouts += 1
+                    recorder.event("reply_timeout", fields={"cycle": self.cycle})
+                    self._set_duty(self._last_duties)
+                    reply_deadline = time.monotonic() + config.reply_timeout_s
+                recorder.flush()
+            self._stop(lockstep_replies)
+        finally:
+            self._wall_end = time.monotonic()
+            recorder.flush()
+        return self.summary()
+
+    def _checked(self, duties) -> list[float]:
+        try:
+            values = [float(d) for d in duties]
+        except (TypeError, ValueError):
+            values = []
+        if len(values) != 4 or not all(map(math.isfinite, values)):
+            raise StationError(f"controller {self.controller.name!r} returned {duties!r}: "
+                               "four finite duties expected")
+        return [min(1.0, max(-1.0, d)) for d in values]
+
+    def _stop(self, wait_for_reply: bool) -> None:
+        """Zero duties before leaving, so the rover does not drive on until the watchdog."""
+        self._last_duties = [0.0] * 4
+        self._set_duty(self._last_duties)
+        self.recorder.flush()
+        deadline = time.monotonic() + (self.config.reply_timeout_s if wait_for_reply else 0.05)
+        while (now := time.monotonic()) < deadline:
+            frames = self._read(deadline - now)
+            self.recorder.flush()
+            if wait_for_reply and any(f.msg_type == "TELEMETRY" and f.fields["cycle"] == self.cycle
+                                      for f in frames):
+                return
+
+    def _fresh(self, nack) -> bool:
+        """False for a NACK of a command sent before the last reconfiguration: the fault it
+        reports has been cleared already."""
+        if self._reconfigured_seq is None:
+            return True
+        age = (self._reconfigured_seq - nack.fields["rejected_seq"]) % 0x10000
+        return not 0 < age < 0x8000
+
+    def abort(self) -> None:
+        """Best effort on the way out (Ctrl-C): zero duties, no waiting, no errors."""
+        self._wall_end = time.monotonic()
+        if self.identity is None:
+            return
+        try:
+            self._set_duty([0.0] * 4)
+            self.recorder.flush()
+        except (StationError, OSError):
+            pass  # the link is what failed: the boards' watchdog stops the wheels
+
+    def _on_fault(self, frame) -> None:
+        f = frame.fields
+        if frame.msg_type == "FAULT":
+            flags = FaultFlags(f["fault_flags"])
+            what = "+".join(m.name for m in FaultFlags if m in flags) or str(int(flags))
+            self.fault = {"fault_flags": what, "wheel_mask": f["wheel_mask"], "time_s": f["time_s"],
+                          "cycle": f["cycle"]}
+        else:
+            what = "command rejected: a fault is latched"
+            self.fault = {"fault_flags": what, "cycle": self.cycle}
+        if self.config.on_fault == "stop":
+            self.stopped_by = f"fault: {what}"
+            self.recorder.event("fault_stop")
+            self._wall_end = time.monotonic()
+            self.recorder.flush()
+            return
+        self.reconfigurations += 1
+        self.recorder.event("reconfigure")
+        self._reconfigured_seq = self.seq
+        self._configure()
+        self._set_duty(self._last_duties)
+
+    # ---- results -------------------------------------------------------------------------
+
+    def summary(self) -> dict:
+        summary = self.recorder.summary()
+        summary["link"] = self.wire_format.name
+        wall = ((self._wall_end or time.monotonic()) - self._wall_start
+                if self._wall_start is not None else 0.0)
+        duration = (self.last_time_s - self.first_time_s) if self.first_time_s is not None else 0.0
+        summary.update({
+            "port": self.transport.name,
+            "controller": self.controller.name,
+            "telemetry_rate_hz": self.config.telemetry_rate_hz,
+            "board": self.identity,
+            "control_cycles": self.control_cycles,
+            "telemetry_rx": self.telemetry_rx,
+            "duration_s": duration,
+            "wall_time_s": wall,
+            "control_rate_hz": self.control_cycles / duration if duration > 0 else 0.0,
+            "wall_cycles_per_s": self.control_cycles / wall if wall > 0 else 0.0,
+            "reply_timeouts": self.reply_timeouts,
+            "reply_polls": self.reply_polls,
+            "late_replies": self.late_replies,
+            "stale_telemetry": self.stale_telemetry,
+            "reconfigurations": self.reconfigurations,
+            "stopped_by": self.stopped_by or "duration",
+            "fault": self.fault,
+        })
+        bus_load = getattr(self.transport, "bus_load", None)
+        if bus_load is not None:
+            summary["bus"] = bus_load(board_time_s=duration, wall_time_s=wall)
+        return summary
+
+
+def _error_name(code: int) -> str:
+    try:
+        return ErrorCode(code).name
+    except ValueError:
+        return f"error code {code}"
+
+
+__all__ = ["Station", "StationConfig", "StationError"]
