@@ -2,11 +2,16 @@
 much the gap shrinks once it is in.
 
 - :mod:`.dataset`: reading steady-state single-wheel measurements (CSV, mapped columns).
-- :mod:`.effects`: the library of named, physically grounded effects.
-- :mod:`.model`: :class:`WheelModel`, the wheel model with effects, and ``model.json``.
-- :mod:`.calibrate`: bounded weighted least squares with uncertainties.
+- :mod:`.parameters`, :mod:`.calibrate`: the free parameters; bounded weighted least
+  squares with uncertainties.
 - :mod:`.noise`, :mod:`.diagnostics`: noise, lack of fit, cross-validation, localisation.
-- :mod:`.workflow`: the whole procedure; :mod:`.report`: its files.
+- :mod:`.workflow`: the whole procedure, run as phases: :mod:`.baseline` (calibrate),
+  :mod:`.detect`, :mod:`.naming` (with :mod:`.candidates` and :mod:`.ambiguity`),
+  :mod:`.verdict`; its :mod:`.settings` and its outcome, :mod:`.result`.
+- :mod:`.report`, :mod:`.plots`: its files; :mod:`.selftest` on :mod:`.synthetic` data.
+
+The wheel model (:class:`WheelModel`, ``model.json``) and the library of named effects
+come from :mod:`rover_hil.wheel`.
 """
 
 from rover_hil.wheel.effects import LIBRARY, get_effect

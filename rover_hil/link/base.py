@@ -1,0 +1,126 @@
+"""The seam between the host or the boards and whatever carries their messages.
+
+A `MessageLink` moves messages: ``send(name, fields)`` and ``poll(timeout)``, which returns
+what arrived, in order, each with its arrival time: a decoded `protocol.Frame`, or a
+`protocol.FrameError` in the place of a frame that could not be decoded (counted and
+skipped, never silently lost). Above it nothing sees bytes or CAN frames; below it a
+`Port` carries the raw units, bytes on a serial line or CAN frames on a bus, in the
+spirit of python-can's ``BusABC``: one small interface, so that a USB–serial adapter, a
+pty, a TCP serial server, a python-can bus or a fault injector around any of them all
+look the same to the link.
+"""
+
+from __future__ import annotations
+
+from abc import ABC, abstractmethod
+from collections.abc import Mapping
+
+from protocol import Frame, FrameError
+
+# What `MessageLink.poll` returns: (arrival time on the link's clock, message or error).
+Received = tuple[float, Frame | FrameError]
+
+
+class LinkError(Exception):
+    """A link that cannot be opened or used; the message is one sentence for the user."""
+
+
+class LinkTimeout(LinkError):
+    """A write that could not complete in time: nothing is draining the other end."""
+
+
+class Port(ABC):
+    """A raw carrier: ``read`` returns as soon as at least one unit is available (at most
+    ``max_units``) or an empty sequence once ``timeout_s`` has passed; ``write`` sends all
+    of ``units`` or raises `LinkError`. Units are bytes (serial) or CAN frames. A port
+    never buffers without bound."""
+
+    name: str = "port"
+
+    @abstractmethod
+    def read(self, max_units: int, timeout_s: float):
+        """Up to ``max_units`` received units, waiting at most ``timeout_s`` for the first."""
+
+    @abstractmethod
+    def write(self, units) -> None:
+        """Send ``units``."""
+
+    @abstractmethod
+    def close(self) -> None:
+        """Release the port; idempotent."""
+
+    def reset_input(self) -> None:  # noqa: B027 - optional: most ports have nothing to flush
+        """Discard what was received but not yet read (stale data of an earlier session)."""
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc_info) -> None:
+        self.close()
+
+    def __repr__(self) -> str:
+        return f"<{type(self).__name__} {self.name}>"
+
+
+class MessageLink(ABC):
+    """Messages both ways over one `Port`; the link owns the framing and the sender's
+    sequence numbers, and counts what it sent, received and discarded."""
+
+    name: str = "link"
+    kind: str = "link"  # "serial" or "can"
+
+    @abstractmethod
+    def send(self, name: str, fields: Mapping[str, float | int], *,
+             at: float | None = None) -> Frame:
+        """Encode and send one message with the next sequence number; return it as the
+        receiver will decode it (fields quantised as the wire carries them). On a paced
+        link, ``at`` (on the link's clock) is the earliest moment its first unit may
+        leave; unpaced links send at once."""
+
+    @abstractmethod
+    def poll(self, timeout_s: float) -> list[Received]:
+        """What arrived, waiting up to ``timeout_s`` (in the kernel) for the first of it."""
+
+    @property
+    @abstractmethod
+    def next_seq(self) -> int:
+        """The sequence number the next `send` uses."""
+
+    def wake(self) -> None:  # noqa: B027 - optional: a CAN receiver needs no waking
+        """Flush the other end's receiver of half-received garbage (serial: a bare delimiter)."""
+
+    @abstractmethod
+    def flush_input(self) -> None:
+        """Drop what arrived but was not read; what comes next may join a stream mid-frame."""
+
+    def drain(self) -> list[Received]:
+        """What will never complete: the rest of a discard run still open (as an error)."""
+        return []
+
+    @abstractmethod
+    def counters(self) -> dict:
+        """Frames and bytes sent and received, and the decoder's counts."""
+
+    @abstractmethod
+    def silence_reason(self, waited_s: float) -> str:
+        """One sentence on why nothing answered within ``waited_s``, from what was heard."""
+
+    def usage(self, *, board_time_s: float, wall_time_s: float) -> dict | None:
+        """The link's load over a run (a CAN bus's share of its bitrate), if it has one."""
+        return None
+
+    @abstractmethod
+    def close(self) -> None:
+        """Release the link and its port; idempotent."""
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc_info) -> None:
+        self.close()
+
+    def __repr__(self) -> str:
+        return f"<{type(self).__name__} {self.name}>"
+
+
+__all__ = ["LinkError", "LinkTimeout", "MessageLink", "Port", "Received"]
