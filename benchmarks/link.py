@@ -8,13 +8,15 @@
    realtime, over the whole run and from the median exchange (which a shared machine's
    scheduling stalls do not move). Target ≥ 0.9.
 2. Unpaced lockstep: control cycles per wall-clock second over a 12 s simulated run,
-   truth log on, the host station in this process. Target ≥ 2000.
+   truth log on, the host station in this process (target ≥ 2500), and the CPU time the
+   three processes spend per cycle, summed (target ≤ 300 µs) and each: a figure a busy
+   machine moves far less than the rate. Also the plant requests per control cycle (1).
    Both are also given as ratios of the machine's floor (`benchmarks/link_floor.py`: the
    same three processes passing the same bytes with no work, run beside each repeat): a
    ratio near 1 says the machine, not the harness, sets the figure.
 3. Start-up included: the wall time of a 12 s simulated run from launching the emulator
-   (``python -m firmware_sim`` = ``rover-hil emulate``) to having reaped it, with the host
-   as a ``python -m rover_hil drive`` (= ``rover-hil drive``) process: three processes
+   (``python -m rover_hil emulate``) to having reaped it, with the host as a
+   ``python -m rover_hil drive`` process: three processes
    started from cold (numba's cache warm), the host either started together with the
    emulator (``drive --ready-file``) or once it is ready. Target ≤ 3 s. Also the whole
    ``rover-hil demo`` command (fig12 twice, with plots), which imports the full command line first.
@@ -47,7 +49,7 @@ from protocol import link_budget  # noqa: E402
 from rover_hil.host.control import SpeedController  # noqa: E402
 from rover_hil.host.recorder import Recorder  # noqa: E402
 from rover_hil.host.station import Station, StationConfig  # noqa: E402
-from rover_hil.transport import SerialTransport  # noqa: E402
+from rover_hil.link.serial import open_serial  # noqa: E402
 
 CLI = [sys.executable, "-c", "from rover_hil.cli import main; main()"]
 DRIVE = [sys.executable, "-m", "rover_hil", "drive"]  # = rover-hil drive, without the whole CLI
@@ -58,7 +60,8 @@ def start_emulator(folder: Path, *args: str) -> tuple[subprocess.Popen, dict]:
     if ready.exists():
         ready.unlink()
     process = subprocess.Popen([sys.executable, "-m", "rover_hil", "emulate", "--pty", "--ready-file",
-                                str(ready), "--truth-log", str(folder / "truth.csv"), *args],
+                                str(ready), "--truth-log", str(folder / "truth.csv"),
+                                "--stats-file", str(folder / "stats.json"), *args],
                                stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
                                stdin=subprocess.DEVNULL)
     deadline = time.monotonic() + 300
@@ -78,11 +81,11 @@ def station_run(port: str, duration_s: float, log_path: Path | None = None) -> d
     controller = SpeedController()
     with open(log_path or os.devnull, "w", newline="") as log:
         recorder = Recorder(log, tuple(controller.diagnostics()))
-        station = Station(SerialTransport(port), controller, recorder,
+        station = Station(open_serial(port), controller, recorder,
                           StationConfig(watchdog_timeout_s=2.0))
         station.connect()
         summary = station.run(duration_s)
-        station.transport.close()
+        station.link.close()
     return summary
 
 
@@ -122,6 +125,10 @@ def unpaced(folder: Path, duration_s: float) -> dict:
         }
     finally:
         stop(process)
+    stats = json.loads((folder / "stats.json").read_text())
+    # Every SET_DUTY (the cycles, the first and the stopping one) asks the plant once; so
+    # do the start-up sample and the CONFIGURE-free handshake, none.
+    summary["plant_requests_per_cycle"] = (stats["plant_requests"] - 1) / (cycles + 2)
     return summary
 
 
@@ -200,6 +207,10 @@ def main() -> None:
         results["unpaced_cpu_us_per_cycle"] = {
             name: statistics.median(r["cpu_us_per_cycle"][name] for r in runs)
             for name in ("host", "boards", "plant")}
+        results["unpaced_cpu_us_per_cycle"]["total"] = statistics.median(
+            sum(r["cpu_us_per_cycle"].values()) for r in runs)
+        results["plant_requests_per_cycle"] = statistics.median(
+            r["plant_requests_per_cycle"] for r in runs)
         results["load_average_1min"] = os.getloadavg()[0]
         results["end_to_end_wall_s"] = statistics.median(end_to_end(folder, run_s, True)
                                                          for _ in range(args.repeat))
@@ -220,7 +231,8 @@ def main() -> None:
     print(f"the machine's floor (no-work processes, same bytes): paced "
           f"{bare['paced_fraction_of_wire']:.3f} of the wire over the run, "
           f"{bare['paced_median_fraction_of_wire']:.3f} per exchange (median); unpaced "
-          f"{bare['unpaced_exchanges_per_s']:.0f} exchanges/s")
+          f"{bare['unpaced_exchanges_per_s']:.0f} exchanges/s at "
+          f"{bare['unpaced_cpu_us_per_exchange']:.0f} µs of CPU each (three processes)")
     for mode in modes:
         run, median = (results[f"paced_{mode}_fraction_of_wire"],
                        results[f"paced_{mode}_median_fraction_of_wire"])
@@ -230,9 +242,12 @@ def main() -> None:
               f"({median / bare['paced_median_fraction_of_wire']:.2f} of the floor) (target >= 0.9)")
     cpu = results["unpaced_cpu_us_per_cycle"]
     rate = results["unpaced_lockstep_cycles_per_s"]
-    print(f"unpaced lockstep: {rate:.0f} control cycles/s (target >= 2000; "
-          f"{rate / bare['unpaced_exchanges_per_s']:.2f} of the floor); CPU per cycle: host "
-          f"{cpu['host']:.0f} µs, boards {cpu['boards']:.0f} µs, plant {cpu['plant']:.0f} µs")
+    print(f"unpaced lockstep: {rate:.0f} control cycles/s (target >= 2500; "
+          f"{rate / bare['unpaced_exchanges_per_s']:.2f} of the floor); CPU per cycle "
+          f"{cpu['total']:.0f} µs in all (target <= 300; "
+          f"{cpu['total'] / bare['unpaced_cpu_us_per_exchange']:.1f} times the floor's): host "
+          f"{cpu['host']:.0f} µs, boards {cpu['boards']:.0f} µs, plant {cpu['plant']:.0f} µs; "
+          f"{results['plant_requests_per_cycle']:.2f} plant requests per cycle")
     print(f"machine load average (1 min) at the end: {results['load_average_1min']:.2f} on "
           f"{results['cpus']} CPUs")
     print(f"{run_s:g} s simulated, emulator + drive processes from launch to exit: "

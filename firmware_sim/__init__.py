@@ -1,7 +1,12 @@
-"""Emulated on-board CPU boards of the rover: the firmware as software.
+"""The rover's on-board CPU boards, emulated: the firmware as software.
 
-They speak the wire protocol (``protocol``) on a serial link exactly as the real boards
-would, and own no physics: the plant runs in its own process behind them
-(``rover_hil.plant.process``). ``python -m firmware_sim`` or ``rover-hil emulate``
-starts them.
+They speak the wire protocol on the host link exactly as the real boards would, over
+any `rover_hil.link` link (a pty, a serial port, a CAN bus), and own no physics: the
+plant runs in its own process behind them (``python -m rover_hil.plant``), asked once
+per control period over `rover_hil.plant.channel`. ``rover-hil emulate`` starts them.
+
+- `board`: command handling, time modes, watchdog, telemetry; `actuators`: the duty's
+  clamp and slew, the watchdog; `sensors`: the sensor models; `config`: what the boards are.
+- `emulator`: the boards' process and its loop; `plant_link`: the channel to the plant.
+- `slcan`: an emulated USB–CAN adapter speaking SLCAN on a pty.
 """

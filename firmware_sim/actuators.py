@@ -51,7 +51,6 @@ class Watchdog:
         self.armed = False
         self.latched = False
         self.last_feed = -math.inf
-        self.trips = 0
 
     def feed(self, now: float) -> None:
         self.armed = True
@@ -74,4 +73,3 @@ class Watchdog:
 
     def trip(self) -> None:
         self.latched = True
-        self.trips += 1

@@ -1,6 +1,7 @@
 """The emulated on-board CPU boards: command handling, time modes, watchdog, telemetry.
 
-What the firmware does with each intact frame (bad frames are counted and skipped,
+The boards handle messages; their link (`rover_hil.link`) owns the framing. What the
+firmware does with each intact message (bad frames are counted by the link and skipped,
 never answered, see protocol/SPEC.md):
 
 - IDENTIFY_REQUEST → IDENTIFY_RESPONSE; HEARTBEAT → HEARTBEAT with the board's time.
@@ -10,14 +11,16 @@ never answered, see protocol/SPEC.md):
 - SET_DUTY → duties clamped to ±``duty_limit`` and slewed (see `DutyOutput`), steering
   set-points clamped to ±``steering_limit_rad``; feeds the watchdog. NACK BAD_STATE while
   a watchdog fault is latched.
-- A frame with a good CRC but a wrong version, unknown type or wrong length → NACK
-  BAD_VERSION / UNKNOWN_TYPE / BAD_LENGTH; a board → host message → NACK BAD_STATE.
+- A frame with a good CRC but a wrong version, unknown type or wrong length (the link
+  reports it with its type and seq) → NACK BAD_VERSION / UNKNOWN_TYPE / BAD_LENGTH; a
+  board → host message → NACK BAD_STATE.
 
 Time modes (the bytes on the wire are the same in both):
 
 - **lockstep**: every SET_DUTY advances the plant one control period (1 / telemetry
-  rate, or ``control_period_s`` when the rate is 0) and is answered by one TELEMETRY
-  whose ``cycle`` echoes it. Board time is simulated time: nothing moves between
+  rate, or ``control_period_s`` when the rate is 0), in one plant request that carries
+  the period's PWM duty segments, and is answered by one TELEMETRY whose ``cycle``
+  echoes it. Board time is simulated time: nothing moves between
   commands, and a run is reproducible bit for bit with the same seed.
 - **realtime**: the plant follows the wall clock, caught up to "now" whenever the board
   looks at it (a command, a telemetry instant, a watchdog trip, and at least every
@@ -33,10 +36,7 @@ lockstep the plant stands still meanwhile, so only the zeroed duties show.
 from __future__ import annotations
 
 import math
-from collections.abc import Callable
 from dataclasses import asdict, dataclass
-
-from cobs import cobs
 
 from protocol import (
     ACCEL_FIELDS,
@@ -45,7 +45,6 @@ from protocol import (
     DUTY_FIELDS,
     ENCODER_COUNT_FIELDS,
     GYRO_FIELDS,
-    MAX_STUFFED_LEN,
     MESSAGES,
     OMEGA_FIELDS,
     PROTOCOL_VERSION,
@@ -55,12 +54,10 @@ from protocol import (
     ErrorCode,
     ExternalVelocityFlags,
     FaultFlags,
-    FrameError,
+    Frame,
     WheelMask,
-    decode,
     link_budget,
 )
-from protocol.wire_format import SERIAL
 
 from .actuators import DutyOutput, Watchdog
 from .config import BoardConfig
@@ -103,15 +100,11 @@ def wrap_i32(value: int) -> int:
 
 @dataclass
 class BoardCounters:
+    """What the firmware did; what its link received and discarded, the link counts."""
+
     frames_rx: int = 0
     frames_tx: int = 0
-    crc_errors: int = 0
-    framing_errors: int = 0
-    oversize_frames: int = 0
-    version_errors: int = 0
-    unknown_type: int = 0
-    length_errors: int = 0
-    bytes_discarded: int = 0
+    rejected_rx: int = 0  # intact frames the link could not decode, each NACKed
     set_duty_rx: int = 0
     telemetry_tx: int = 0
     nacks_tx: int = 0
@@ -127,16 +120,16 @@ class BoardCounters:
 
 
 class Board:
-    """One emulated board set. ``send`` gets each outgoing frame's wire bytes; the caller
-    feeds received bytes to `receive` and calls `poll` by `next_deadline`."""
+    """One emulated board set on a `rover_hil.link.base.MessageLink` (``link``), in front
+    of a plant (`firmware_sim.plant_link.PlantLink` or anything with its ``step`` and
+    ``sample``). The caller hands what the link received to `receive` and calls `poll`
+    by `next_deadline`."""
 
-    def __init__(self, config: BoardConfig, plant, send: Callable[[bytes], None], now: float, *,
-                 max_telemetry_rate_hz: float | None = None, wire_format=SERIAL):
+    def __init__(self, config: BoardConfig, plant, link, now: float, *,
+                 max_telemetry_rate_hz: float | None = None):
         self.config = config
-        # What `send` gets per message: serial frame bytes, or CAN frames (protocol.wire_format).
-        self._encode = wire_format.encode
         self.plant = plant
-        self._send_bytes = send
+        self.link = link
         self.lockstep = config.time_mode == "lockstep"
         self.sensors = SensorModels(config.sensors, config.seed)
         self.output = DutyOutput(config.duty_limit, config.duty_slew_rate_per_s,
@@ -144,15 +137,13 @@ class Board:
         self.watchdog = Watchdog(config.watchdog_timeout_s)
         self.counters = BoardCounters()
         self.steer_setpoint = [0.0] * 4
-        self.seq = 0
         self.last_cycle = 0
         self.max_telemetry_rate_hz = max_telemetry_rate_hz
         self.dt_s = float(plant.dt_s)
         self._pwm_steps = max(1, round(config.pwm_update_period_s / self.dt_s))
         self._steps = 0
         self._epoch = now
-        self._rx = bytearray()
-        self._discarding = False
+        self._reply_at: float | None = None  # while a received message is handled
         self._set_rate(config.telemetry_rate_hz, now)
         self._next_sync = now + SYNC_PERIOD_S
 
@@ -172,63 +163,28 @@ class Board:
         """Board time: the plant's simulated time (= wall time since boot in realtime)."""
         return self.plant.sample.time_s
 
-    # ---- bytes in ------------------------------------------------------------------------
+    # ---- messages in ---------------------------------------------------------------------
 
-    def receive(self, data: bytes, now: float) -> None:
-        """Bytes from the wire, in order; frames are handled as their delimiters arrive."""
-        rx = self._rx
-        start = 0
-        while (end := data.find(0, start)) >= 0:
-            if self._discarding:
-                self._discarding = False
-                self.counters.bytes_discarded += end - start + 1
-            else:
-                if rx:
-                    chunk = bytes(rx) + data[start:end]
-                    rx.clear()
-                else:
-                    chunk = data[start:end]
-                if chunk:
-                    self._chunk(chunk, now)
-            start = end + 1
-        tail = len(data) - start
-        if not tail:
-            return
-        if self._discarding:
-            self.counters.bytes_discarded += tail
-        elif len(rx) + tail > MAX_STUFFED_LEN:
-            self.counters.oversize_frames += 1
-            self.counters.bytes_discarded += len(rx) + tail
-            rx.clear()
-            self._discarding = True
-        else:
-            rx += data[start:]
-
-    def _chunk(self, chunk: bytes, now: float) -> None:
-        counters = self.counters
-        if len(chunk) > MAX_STUFFED_LEN:
-            counters.oversize_frames += 1
-            counters.bytes_discarded += len(chunk) + 1
-            return
+    def receive(self, item, arrived_at: float) -> None:
+        """One thing the link received at ``arrived_at``: a message, or a frame it could not
+        decode. An answer leaves ``response_time_s`` after its command arrived (a paced
+        link holds it until then)."""
+        self._reply_at = arrived_at + self.config.response_time_s
         try:
-            frame = decode(chunk)
-        except FrameError as error:
-            setattr(counters, error.counter, getattr(counters, error.counter) + 1)
-            counters.bytes_discarded += len(chunk) + 1
-            code = _NACK_FOR.get(error.counter)
-            if code is not None:  # the CRC was good: the header can be trusted
-                header = cobs.decode(chunk)
-                self._nack(int.from_bytes(header[2:4], "little"), header[1], code)
-            return
-        self.handle(frame, now)
+            if type(item) is Frame:
+                self.handle(item, arrived_at)
+            else:
+                self._rejected(item)
+        finally:
+            self._reply_at = None
 
-    def receive_can(self, decoder, messages, now: float) -> None:
-        """CAN frames from the bus, in order; ``decoder`` (a `protocol.CanDecoder` for the
-        board's node) assembles them. Bad frames are counted there, never answered."""
-        for message in messages:
-            frame = decoder.feed(message)
-            if frame is not None:
-                self.handle(frame, now)
+    def _rejected(self, error) -> None:
+        """A frame the link could not decode: NACKed when its CRC passed (its header says
+        what it was), else only counted by the link."""
+        code = _NACK_FOR.get(error.counter)
+        if code is not None and error.type_id is not None:
+            self.counters.rejected_rx += 1
+            self._nack(error.seq, error.type_id, code)
 
     def handle(self, frame, now: float) -> None:
         """One intact message from the host."""
@@ -295,21 +251,26 @@ class Board:
     # ---- time ----------------------------------------------------------------------------
 
     def _advance(self, n_steps: int) -> None:
-        """Run the plant ``n_steps``, updating the PWM every ``pwm_update_period_s``."""
-        output, plant, steer = self.output, self.plant, self.steer_setpoint
-        pwm = self._pwm_steps
+        """Run the plant ``n_steps`` in one request: the duties the output holds, updated
+        every ``pwm_update_period_s`` while they slew, as (steps, duties) segments."""
+        output, pwm = self.output, self._pwm_steps
+        steps = self._steps
+        segments = []
         while n_steps > 0:
-            phase = self._steps % pwm
+            phase = steps % pwm
             if phase == 0:
                 output.update()
             if output.settled:
-                plant.step(n_steps, output.applied, steer)
-                self._steps += n_steps
-                return
+                segments.append((n_steps, output.applied))
+                steps += n_steps
+                break
             k = min(n_steps, pwm - phase)
-            plant.step(k, output.applied, steer)
-            self._steps += k
+            segments.append((k, output.applied))
+            steps += k
             n_steps -= k
+        self._steps = steps
+        if segments:
+            self.plant.step(segments, self.steer_setpoint)
 
     def _sync(self, now: float) -> None:
         due = int((now - self._epoch) / self.dt_s + 1e-9)
@@ -348,13 +309,11 @@ class Board:
         self._send("FAULT", {"time_s": wire_time(self.time_s), "cycle": self.last_cycle,
                              "fault_flags": int(FaultFlags.WATCHDOG), "wheel_mask": _ALL_WHEELS})
 
-    # ---- bytes out -----------------------------------------------------------------------
+    # ---- messages out --------------------------------------------------------------------
 
     def _send(self, name: str, fields: dict) -> None:
-        wire = self._encode(name, fields, self.seq)
-        self.seq = (self.seq + 1) & 0xFFFF
+        self.link.send(name, fields, at=self._reply_at)
         self.counters.frames_tx += 1
-        self._send_bytes(wire)
 
     def _nack(self, seq: int, type_id: int, code: ErrorCode) -> None:
         self.counters.nacks_tx += 1

@@ -1,47 +1,45 @@
-"""The boards' process: a link, the board logic, the plant process behind it, and pacing.
+"""The boards' process: a link, the board logic, the plant process behind it.
 
-`serve` is what ``rover-hil emulate`` runs. It opens the link (a new pty, or a given
-port), starts the plant process (its start-up, the physics' compilation, is the slow
-part), waits for it, writes the ready file and then loops until SIGINT or
-SIGTERM, when it stops the plant and reaps it: the plant never outlives the boards (it
-also ends by itself when its stdin closes, should the boards be killed outright).
+`serve` is what ``rover-hil emulate`` runs. It opens the boards' link (`open_boards_link`:
+a new pty, a given serial port, or a CAN bus), starts the plant process (its start-up,
+the physics' compilation, is the slow part), waits for it, writes the ready file and then
+runs `Emulator` until SIGINT or SIGTERM, when it stops the plant and reaps it: the plant
+never outlives the boards (it also ends by itself when its stdin closes, should the
+boards be killed outright).
 
-On a pty the boards pace their own bytes at the baud rate (`firmware_sim.pacing`) and
-mimic a baud-rate mismatch when the host configured another rate (`firmware_sim.uart`);
-on a real serial port the UART does both.
+On a pty the link paces the boards' bytes at the baud rate and mimics a host at another
+baud rate (`rover_hil.link.pacing`, `rover_hil.link.uart`); on a real serial port the UART
+does both. Over CAN without an interface the bus is an emulated USB–CAN adapter speaking
+SLCAN on a pty (`firmware_sim.slcan`); paced, each frame gets its bit time on one shared
+bus (the default in realtime; in lockstep simulated time does not depend on it).
 """
 
 from __future__ import annotations
 
 import contextlib
 import json
-import math
 import os
 import signal
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 
-from rover_hil.plant.process import describe_model, load_plant_model
-from rover_hil.transport import (
-    PtyTransport,
-    SerialTransport,
-    Transport,
-    TransportError,
-    TransportTimeout,
-)
+from protocol.can import BOARD, DEFAULT_BITRATE, can_budget
+from rover_hil.link.base import LinkError
+from rover_hil.link.can import BusPort, CanLink, open_can_bus
+from rover_hil.link.can_config import CanConfig
+from rover_hil.link.pacing import LinePacer
+from rover_hil.link.pty import PtyPort
+from rover_hil.link.serial import SerialLink
+from rover_hil.link.serial_port import SerialPort
+from rover_hil.link.uart import BaudMismatch
 
 from .board import Board, wire_telemetry_limit_hz
-from .busy_wait import HostCommandPoll, default_busy_wait, keep_to_one_cpu
 from .config import BoardConfig
-from .pacing import RxPacer, TxPacer
 from .plant_link import PlantError, PlantLink
-from .uart import resample
+from .slcan import SlcanAdapterBus
 
-READ_SIZE = 4096
 IDLE_WAKEUP_S = 0.05  # longest the loop sleeps: how soon it notices a stop request
-LINE_CHECK_PERIOD_S = 0.2
-LINE_CHECK_AT_SEND_S = 0.005
 
 
 class EmulatorError(RuntimeError):
@@ -53,133 +51,123 @@ class _Shutdown(BaseException):
 
 
 class Emulator:
-    def __init__(self, transport: Transport, config: BoardConfig, plant, *, baud: int,
-                 paced: bool, clock=time.monotonic, busy_wait: bool = False):
-        self.transport = transport
-        self._host_link = HostCommandPoll(busy_wait, clock)
+    """The boards' loop, the same for any link: timers, then what the link received."""
+
+    def __init__(self, link, config: BoardConfig, plant, *, max_telemetry_rate_hz=None,
+                 clock=time.monotonic):
+        self.link = link
         self._clock = clock  # the wall clock; a test steps its own
-        self.baud = baud
-        self.paced = paced
-        self.tx = TxPacer(baud) if paced else None
-        self.rx = RxPacer(baud) if paced else None
         self.stop_requested = False
-        self._line_baud_source = transport if isinstance(transport, PtyTransport) else None
-        self.host_baud: int | None = None
-        self._line_checked_at = -math.inf
-        self.baud_mismatch_bytes = 0
-        self.write_drops = 0
-        self.response_time_s = config.response_time_s
-        self._reply_at: float | None = None  # while a received frame is handled
-        limit = wire_telemetry_limit_hz(baud) if paced else None
-        self.board = Board(config, plant, self._send, clock(),
-                           max_telemetry_rate_hz=limit)
-
-    @property
-    def _mismatched(self) -> bool:
-        return self.host_baud is not None and self.host_baud != self.baud
-
-    def _check_line(self, now: float, max_age_s: float = LINE_CHECK_PERIOD_S) -> None:
-        """Look at the rate the host set on its line again if the last look is older than
-        ``max_age_s``."""
-        if self._line_baud_source is not None and now - self._line_checked_at >= max_age_s:
-            self.host_baud = self._line_baud_source.line_baudrate()
-            self._line_checked_at = now
-
-    def _send(self, wire: bytes) -> None:
-        # Each frame is sent at the rate the host's line had a moment ago, not up to a
-        # check period ago: a host that has just opened the port at another rate gets
-        # none through, even before its first bytes arrive.
-        now = self._clock()
-        self._check_line(now, LINE_CHECK_AT_SEND_S)
-        if self._mismatched:
-            self.baud_mismatch_bytes += len(wire)
-            wire = resample(wire, self.baud, self.host_baud)
-        if self.tx is not None:
-            # An answer is timed from its command's arrival, a message of the boards' own
-            # (telemetry, fault) from now.
-            reply_at = self._reply_at
-            self.tx.push(wire, now if reply_at is None else reply_at)
-        else:
-            self._write(wire)
-
-    def _write(self, data: bytes) -> None:
-        try:
-            self.transport.write(data)
-        except TransportTimeout:
-            self.write_drops += 1  # nobody reading a real port: the bytes are gone, as on a wire
-        self._host_link.answered()
+        self.board = Board(config, plant, link, clock(), max_telemetry_rate_hz=max_telemetry_rate_hz)
 
     def run(self) -> None:
-        board, tx, rx, transport = self.board, self.tx, self.rx, self.transport
-        monotonic = self._clock
+        board, link, clock = self.board, self.link, self._clock
         while not self.stop_requested:
-            now = monotonic()
+            now = clock()
             board.poll(now)
-            if rx is not None:
-                for arrived_at, data in rx.due(now):
-                    self._reply_at = arrived_at + self.response_time_s
-                    board.receive(data, arrived_at)
-                self._reply_at = None
-            if tx is not None:
-                data = tx.due(monotonic())
-                if data:
-                    self._write(data)
             deadline = min(board.next_deadline(), now + IDLE_WAKEUP_S)
-            if tx is not None:
-                deadline = min(deadline, tx.next_deadline(), rx.next_deadline())
-            timeout = max(0.0, deadline - monotonic())
-            if rx is not None and not rx.has_room:
-                time.sleep(timeout)
-                data = b""
-            else:
-                data = self._host_link.read(transport.read, READ_SIZE, deadline)
-            now = monotonic()
-            # On every read with data: a host that just opened the port at another baud
-            # rate must not get its first frame through.
-            self._check_line(now, 0.0 if data else LINE_CHECK_PERIOD_S)
-            if not data:
-                continue
-            if self._mismatched:
-                self.baud_mismatch_bytes += len(data)
-                data = resample(data, self.host_baud, self.baud)
-            if rx is not None:
-                rx.push(data, now)
-            else:
-                board.receive(data, now)
+            for arrived_at, item in link.poll(max(0.0, deadline - clock())):
+                board.receive(item, arrived_at)
 
     def stats(self) -> dict:
-        stats = {"board": self.board.counters.as_dict(), "baud": self.baud, "paced": self.paced,
-                 "host_baud": self.host_baud, "baud_mismatch_bytes": self.baud_mismatch_bytes,
-                 "plant_requests": self.board.plant.requests, "plant_steps": self.board.plant.steps,
-                 "board_time_s": self.board.time_s, "write_drops": self.write_drops}
-        if self.tx is not None:
-            stats["tx_frames_dropped"] = self.tx.frames_dropped
-        if isinstance(self.transport, PtyTransport):
-            stats["pty_bytes_dropped"] = self.transport.dropped_bytes
-        return stats
+        board = self.board
+        return {"link": self.link.kind,
+                "board": {**self.link.counters(), **board.counters.as_dict()},
+                "plant_requests": board.plant.requests, "plant_steps": board.plant.steps,
+                "board_time_s": board.time_s}
 
 
 @dataclass(frozen=True)
 class ServeOptions:
-    port: str | None = None
+    port: str | None = None  # a serial port to serve on instead of a new pty
     baud: int = 115_200
-    pace: bool | None = None
-    terrain: str = "flat"
+    pace: bool | None = None  # None: on for a pty, off for a port; CAN: on in realtime
+    terrain: dict = field(default_factory=lambda: {"kind": "flat"})  # a terrain spec
+    terrain_name: str = "flat"  # how the user named it (for messages and the ready file)
     suspension: str = "bogie"
     plant_dt_s: float = 1e-3
     truth_log: str | None = None
     ready_file: str | None = None
     stats_file: str | None = None
     plant_start_timeout_s: float = 300.0
-    busy_wait: bool | None = None  # None: firmware_sim.busy_wait.default_busy_wait
     link: str = "serial"  # or "can"
-    can: object = None  # rover_hil.cli.can_options.CanSettings, for link "can"
+    can: CanConfig = field(default_factory=CanConfig)
     model: str | None = None  # wheel model.json for the plant (rover-hil discrepancy --out)
+    model_description: str = "built-in wheel model (paper dry sand, no effects)"
+
+
+@dataclass
+class BoardsLink:
+    """The boards' end of the host link, what a host needs to reach it, and its limits."""
+
+    link: object
+    reach: dict
+    paced: bool
+    where: str
+    rate: str
+    max_telemetry_rate_hz: float | None
+    extra_stats: object = None  # a callable adding the link's own figures to the stats
+
+
+def open_boards_link(options: ServeOptions, lockstep: bool) -> BoardsLink:
+    """The link the boards serve on; raises `LinkError` (one sentence) if it cannot open."""
+    if options.link == "can":
+        config = options.can
+        if not config.names_a_bus:
+            bitrate = config.bitrate or DEFAULT_BITRATE
+            adapter = SlcanAdapterBus(bitrate=bitrate)
+            port = BusPort(adapter, name=adapter.channel_info, channel="can0", log_path=config.log)
+            reach = {"can_interface": "slcan", "can_channel": adapter.port, "can_bitrate": bitrate,
+                     "can_options": {"sleep_after_open": 0}, "port": adapter.port}
+
+            def extra(stats):
+                stats.update(slcan=vars(adapter.counters).copy(), host_bitrate=adapter.bitrate,
+                             bitrate_mismatch_frames=adapter.counters.bitrate_mismatch_frames)
+        else:
+            resolved = config.resolve()
+            bus = open_can_bus(resolved)
+            try:
+                port = BusPort(bus, name=f"{resolved['interface']}:{resolved['channel']}",
+                               channel=resolved["channel"], log_path=config.log)
+            except BaseException:
+                bus.shutdown()
+                raise
+            bitrate = resolved["bitrate"]
+            options_given = {k: v for k, v in resolved.items()
+                             if k not in ("interface", "channel", "bitrate")}
+            reach = {"can_interface": resolved["interface"], "can_channel": str(resolved["channel"]),
+                     "can_bitrate": bitrate, "can_options": options_given,
+                     "port": str(resolved["channel"])}
+            extra = None
+        reach.update(link="can", can_node=config.node)
+        paced = (not lockstep) if options.pace is None else options.pace
+        link = CanLink(port, side=BOARD, node=config.node, bitrate=bitrate, paced=paced,
+                       drop_on_timeout=True)
+        where = (f"CAN node {config.node} via {reach['can_interface']} on "
+                 f"{reach['can_channel']}")
+        # Streaming telemetry beyond what the bus carries would only queue up.
+        return BoardsLink(link, reach, paced, where, f"{bitrate} bit/s",
+                          can_budget(bitrate).max_control_rate_hz, extra)
+    if options.port is None:
+        port = PtyPort(options.baud)
+        paced = True if options.pace is None else options.pace
+        line = BaudMismatch(port, options.baud)
+        where = port.slave_path
+    else:
+        port = SerialPort(options.port, options.baud, write_timeout_s=0.5)
+        paced = False if options.pace is None else options.pace
+        line = None
+        where = options.port
+    pacer = LinePacer(options.baud) if paced else None
+    link = SerialLink(port, pacer=pacer, line=line, drop_on_timeout=True)
+    limit = wire_telemetry_limit_hz(options.baud) if paced else None
+    return BoardsLink(link, {"port": where, "link": "serial", "baud": options.baud}, paced, where,
+                      f"{options.baud} baud", limit)
 
 
 def reduce_timer_slack() -> bool:
-    """Ask Linux to wake this process within 1 µs of its timers instead of 50 µs: the
-    pacing sleeps until each frame's due time, twice per exchange. Best effort."""
+    """Ask Linux to wake this process within 1 µs of its timers instead of 50 µs: a paced
+    link sleeps until each frame's due time, twice per exchange. Best effort."""
     try:
         import ctypes
 
@@ -198,26 +186,10 @@ def _write_json_atomically(path: str, payload: dict) -> None:
 
 def serve(config: BoardConfig, options: ServeOptions, announce=print) -> dict:
     """Run the boards until SIGINT/SIGTERM; return the final statistics."""
-    from rover_hil.plant.terrain import TerrainError
-    from rover_hil.scenarios import resolve_terrain
-
-    try:
-        resolve_terrain(options.terrain)
-    except TerrainError as exc:
-        raise EmulatorError(str(exc)) from None
     if options.truth_log:
         folder = Path(options.truth_log).resolve().parent
         if not folder.is_dir():
             raise EmulatorError(f"cannot write the truth log: folder {folder} does not exist")
-    model_line = describe_model(None)
-    if options.model is not None:
-        # Checked here, before the slow plant start, with the loader the plant uses.
-        from rover_hil.wheel.errors import ModelFileError
-
-        try:
-            model_line = describe_model(load_plant_model(options.model), options.model)
-        except ModelFileError as exc:
-            raise EmulatorError(str(exc)) from None
     emulator: Emulator | None = None
     phase = "starting"  # then "running", then "stopping"
 
@@ -230,52 +202,25 @@ def serve(config: BoardConfig, options: ServeOptions, announce=print) -> dict:
 
     previous = {s: signal.signal(s, on_signal) for s in (signal.SIGINT, signal.SIGTERM)}
     reduce_timer_slack()
-    plant = transport = None
+    plant = boards = None
     stats: dict = {}
     try:
-        # The port first: it fails fast (missing, busy), the plant's start-up is slow.
-        reach: dict = {}
-        if options.link == "can":
-            from .can_emulator import open_board_bus
-
-            transport, reach = open_board_bus(options.can, options.can.log)
-            paced = config.time_mode == "realtime" if options.pace is None else options.pace
-        elif options.port is None:
-            transport = PtyTransport(options.baud)
-            paced = True if options.pace is None else options.pace
-        else:
-            transport = SerialTransport(options.port, options.baud, write_timeout_s=0.5)
-            paced = False if options.pace is None else options.pace
-        busy_wait = (default_busy_wait(config.time_mode == "lockstep", paced)
-                     if options.busy_wait is None else options.busy_wait)
-        # Before the plant starts, so that it shares the boards' CPU (busy_wait explains).
-        cpu = keep_to_one_cpu() if busy_wait else None
+        # The link first: it fails fast (missing, busy), the plant's start-up is slow.
+        boards = open_boards_link(options, config.time_mode == "lockstep")
         plant = PlantLink(terrain=options.terrain, suspension=options.suspension,
                           dt_s=options.plant_dt_s, truth_log=options.truth_log,
-                          model=options.model, busy_wait=busy_wait)
+                          model=options.model)
         plant.wait_ready(options.plant_start_timeout_s)
-        if options.link == "can":
-            from .can_emulator import CanEmulator
-
-            emulator = CanEmulator(transport, config, plant, bitrate=transport.bitrate,
-                                   paced=paced, busy_wait=busy_wait)
-            port = reach["port"]
-            where = f"CAN node {reach['can_node']} via {reach['can_interface']} on {reach['can_channel']}"
-            rate = f"{transport.bitrate} bit/s"
-        else:
-            emulator = Emulator(transport, config, plant, baud=options.baud, paced=paced,
-                                busy_wait=busy_wait)
-            port = transport.slave_path if isinstance(transport, PtyTransport) else options.port
-            where, rate = port, f"{options.baud} baud"
-        info = {"port": port, "link": options.link, "pid": os.getpid(), "plant_pid": plant.pid,
-                "baud": options.baud, "paced": paced, "busy_wait": busy_wait, "cpu": cpu,
-                "time_mode": config.time_mode,
-                "seed": config.seed, "terrain": options.terrain, "truth_log": options.truth_log,
-                "model": options.model, "wheel_model": model_line, **reach}
-        waiting = "" if not busy_wait else ", busy-wait" + ("" if cpu is None else f" on CPU {cpu}")
-        announce(f"rover-hil boards listening on {where} ({config.time_mode}, {rate}, "
-                 f"{'paced' if paced else 'unpaced'}{waiting}, terrain {options.terrain}, "
-                 f"seed {config.seed}; plant pid {plant.pid}, {model_line})")
+        emulator = Emulator(boards.link, config, plant,
+                            max_telemetry_rate_hz=boards.max_telemetry_rate_hz)
+        info = {**boards.reach, "pid": os.getpid(), "plant_pid": plant.pid,
+                "paced": boards.paced, "time_mode": config.time_mode, "seed": config.seed,
+                "terrain": options.terrain_name, "truth_log": options.truth_log,
+                "model": options.model, "wheel_model": options.model_description}
+        announce(f"rover-hil boards listening on {boards.where} ({config.time_mode}, "
+                 f"{boards.rate}, {'paced' if boards.paced else 'unpaced'}, terrain "
+                 f"{options.terrain_name}, seed {config.seed}; plant pid {plant.pid}, "
+                 f"{options.model_description})")
         # Running before the ready file exists: whoever reads it may signal at once, and
         # the loop then stops cleanly on its first turn (and the line above is out).
         phase = "running"
@@ -284,19 +229,20 @@ def serve(config: BoardConfig, options: ServeOptions, announce=print) -> dict:
         emulator.run()
     except _Shutdown:
         pass
-    except TransportError as exc:
-        raise EmulatorError(str(exc)) from None
-    except PlantError as exc:
+    except (LinkError, PlantError) as exc:
         raise EmulatorError(str(exc)) from None
     finally:
         phase = "stopping"
         if emulator is not None:
             stats = emulator.stats()
+            stats["paced"] = boards.paced
+            if boards.extra_stats is not None:
+                boards.extra_stats(stats)
         if plant is not None:
             plant.close()
             stats["plant_exit_code"] = plant.process.returncode
-        if transport is not None:
-            transport.close()
+        if boards is not None:
+            boards.link.close()
         if options.ready_file:
             with contextlib.suppress(FileNotFoundError):
                 Path(options.ready_file).unlink()
@@ -307,4 +253,4 @@ def serve(config: BoardConfig, options: ServeOptions, announce=print) -> dict:
     return stats
 
 
-__all__ = ["Emulator", "EmulatorError", "ServeOptions", "serve"]
+__all__ = ["Emulator", "EmulatorError", "ServeOptions", "open_boards_link", "serve"]

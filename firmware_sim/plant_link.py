@@ -1,14 +1,17 @@
-"""The boards' side of the local channel to the plant process (``rover_hil.plant.process``).
+"""The boards' side of the local channel to the plant process (`rover_hil.plant.channel`).
 
-The boards own no physics: they start the plant as a child process and exchange fixed
-binary structs with it over its stdin/stdout pipes, as real boards exchange PWM and
-sensor signals with their drivers and sensors. The plant's stdin is its lifeline: when
-the boards exit, however they exit, the pipe closes and the plant ends too.
+The boards own no physics: they start the plant as a child process
+(``python -m rover_hil.plant``) and exchange fixed binary structs with it over its stdin
+and stdout pipes, as real boards exchange PWM and sensor signals with their drivers and
+sensors: one request per control period, carrying the period's PWM duty segments. The
+plant's stdin is its lifeline: when the boards exit, however they exit, the pipe closes
+and the plant ends too.
 """
 
 from __future__ import annotations
 
 import contextlib
+import json
 import os
 import select
 import subprocess
@@ -16,19 +19,15 @@ import sys
 import tempfile
 import time
 
-from rover_hil.plant.process import (
+from rover_hil.plant.channel import (
     HELLO,
     MAGIC,
-    MAX_STEPS_PER_REQUEST,
-    OP_QUIT,
-    OP_STEP,
-    REQUEST,
     RESPONSE_SIZE,
     PlantSample,
+    pack_quit,
+    pack_step,
+    requests,
 )
-from rover_hil.transport.polling import give_way
-
-from .busy_wait import PLANT_REPLY_POLL_S
 
 
 class PlantError(RuntimeError):
@@ -36,25 +35,23 @@ class PlantError(RuntimeError):
 
 
 class PlantLink:
-    def __init__(self, *, terrain: str = "flat", suspension: str = "bogie", dt_s: float = 1e-3,
+    """``terrain`` is a terrain spec (a dict, `rover_hil.plant.terrain`); ``model`` the
+    path of a ``model.json`` the plant process loads itself."""
+
+    def __init__(self, *, terrain: dict, suspension: str = "bogie", dt_s: float = 1e-3,
                  truth_log: str | None = None, model: str | None = None,
-                 python: str = sys.executable, busy_wait: bool = False):
-        """``busy_wait``: poll the channel for each reply, up to
-        `firmware_sim.busy_wait.PLANT_REPLY_POLL_S`, before sleeping on it."""
-        command = [python, "-m", "rover_hil.plant.process", "--terrain", terrain,
+                 python: str = sys.executable):
+        command = [python, "-m", "rover_hil.plant", "--terrain", json.dumps(terrain),
                    "--suspension", suspension, "--dt", repr(dt_s)]
         if truth_log:
             command += ["--truth-log", str(truth_log)]
         if model:
-            # The child loads the file itself (rover_hil.wheel.model.load_model).
             command += ["--model", os.fspath(model)]
         self._stderr = tempfile.TemporaryFile()  # noqa: SIM115 - lives as long as the plant
         self.process = subprocess.Popen(command, stdin=subprocess.PIPE, stdout=subprocess.PIPE,
                                         stderr=self._stderr, bufsize=0, close_fds=True)
         self._in = self.process.stdin.fileno()
         self._out = self.process.stdout.fileno()
-        os.set_blocking(self._out, False)  # read when select says so, or polled
-        self.busy_wait = busy_wait
         self.dt_s = dt_s
         self.current_limit_A = float("nan")
         self.requests = 0
@@ -97,47 +94,36 @@ class PlantLink:
         if dt_s != self.dt_s:
             raise PlantError(f"the plant runs at dt = {dt_s} s, not the requested {self.dt_s} s")
         self.current_limit_A = current_limit
-        self.sample = self.step(0, (0.0,) * 4, (0.0,) * 4)
+        self.sample = self.step([(0, (0.0,) * 4)], (0.0,) * 4)
 
-    def step(self, n_steps: int, duty, steering_rad):
-        """Advance ``n_steps`` plant steps with these inputs; return the response record."""
-        while n_steps > MAX_STEPS_PER_REQUEST:
-            self._exchange(MAX_STEPS_PER_REQUEST, duty, steering_rad)
-            n_steps -= MAX_STEPS_PER_REQUEST
-        return self._exchange(n_steps, duty, steering_rad)
+    def step(self, segments, steering_rad) -> PlantSample:
+        """Run the (n_steps, duties) segments in order with these steering set-points;
+        return the plant's sample after the last."""
+        for request in requests(segments):
+            self._exchange(pack_step(request, steering_rad))
+            self.steps += sum(n for n, _ in request)
+        return self.sample
 
-    def _exchange(self, n_steps: int, duty, steering_rad):
-        d0, d1, d2, d3 = duty
-        s0, s1, s2, s3 = steering_rad
+    def _exchange(self, request: bytes) -> None:
         try:
-            os.write(self._in, REQUEST.pack(OP_STEP, n_steps, d0, d1, d2, d3, s0, s1, s2, s3))
+            os.write(self._in, request)
             view = memoryview(self._buffer)
             got = 0
-            poll_until = time.monotonic() + PLANT_REPLY_POLL_S if self.busy_wait else 0.0
-            while got < RESPONSE_SIZE:
-                try:
-                    n = os.readv(self._out, [view[got:]])
-                except BlockingIOError:
-                    if time.monotonic() >= poll_until:
-                        select.select([self._out], [], [])
-                    else:
-                        give_way()  # the plant may be queued on this very CPU
-                    continue
+            while got < RESPONSE_SIZE:  # the read sleeps in the kernel until the reply comes
+                n = os.readv(self._out, [view[got:]])
                 if n == 0:
                     raise self._failure("closed its channel")
                 got += n
         except BrokenPipeError:
             raise self._failure("went away") from None
         self.requests += 1
-        self.steps += n_steps
         self.sample = PlantSample(self._buffer)
-        return self.sample
 
     def close(self, timeout_s: float = 5.0) -> None:
         """Stop the plant (it flushes its truth log) and reap it; kill it if it hangs."""
         if self.process.poll() is None:
             with contextlib.suppress(OSError):  # already gone: the wait below reaps it
-                os.write(self._in, REQUEST.pack(OP_QUIT, 0, *(0.0,) * 8))
+                os.write(self._in, pack_quit())
         for stream in (self.process.stdin, self.process.stdout):
             with contextlib.suppress(OSError):
                 stream.close()
@@ -149,30 +135,4 @@ class PlantLink:
         self._stderr.close()
 
 
-class InProcessPlant:
-    """The same interface as `PlantLink` with the plant in this process: the same physics
-    and the same response bytes, without the pipes (tests, notebooks)."""
-
-    def __init__(self, *, terrain: str = "flat", suspension: str = "bogie", dt_s: float = 1e-3,
-                 truth_file=None, model=None):
-        """``model``: a ``model.json`` path or a ``WheelModel``, as ``PlantLink``'s."""
-        from rover_hil.plant.process import PlantServer, build_rover, load_plant_model
-
-        if model is not None and isinstance(model, (str, os.PathLike)):
-            model = load_plant_model(model)
-        self.server = PlantServer(build_rover(terrain, suspension, dt_s, model), truth_file)
-        self.dt_s = dt_s
-        self.current_limit_A = self.server.current_limit_A
-        self.requests = 0
-        self.steps = 0
-        self.sample = self.step(0, (0.0,) * 4, (0.0,) * 4)
-
-    def step(self, n_steps: int, duty, steering_rad):
-        self.requests += 1
-        self.steps += n_steps
-        self.sample = PlantSample(self.server.step(n_steps, tuple(duty), tuple(steering_rad)))
-        self.server.log_last_step()
-        return self.sample
-
-    def close(self) -> None:
-        """Nothing to stop; the truth file, if any, belongs to the caller."""
+__all__ = ["PlantError", "PlantLink"]

@@ -15,6 +15,11 @@ it sends ``C`` on shutdown and ``V`` / ``N`` from get_version / get_serial_numbe
 splits what it reads at ``\\r`` or ``\\a`` and ignores lines that are not frames, so the
 adapter's ``\\r``, ``\\a``, ``z\\r`` and ``Z\\r`` answers never surface as messages.
 
+The adapter sits on a bus running at ``bitrate`` (None: whatever the host asks for). A
+real adapter set to another bitrate than its bus's sees only error frames; this one does
+the same: while the host's ``S`` or ``s`` command asked for another bitrate, no frame
+passes either way (``bitrate_mismatch_frames``).
+
 The host is answered only while a board calls `recv` (select on `fileno` to wait for
 work): the adapter has no thread of its own. Classic CAN only; no CAN FD.
 """
@@ -66,10 +71,12 @@ class SlcanCounters:
     rejected_queue_full: int = 0  # host frames while max_queued_frames were waiting
     dropped_closed: int = 0  # board frames while the channel was closed
     dropped_unread: int = 0  # board frames while the host left MAX_UNREAD_BYTES unread
+    bitrate_mismatch_frames: int = 0  # frames either way while the host's bitrate was another
 
 
 class SlcanAdapterBus(can.BusABC):
-    def __init__(self, *, serial_number: str = "A123", max_queued_frames: int = 1024,
+    def __init__(self, *, bitrate: int | None = None, serial_number: str = "A123",
+                 max_queued_frames: int = 1024,
                  can_filters: can.typechecking.CanFilters | None = None, **kwargs: object):
         if len(serial_number) != 4 or not serial_number.isalnum():
             raise ValueError(f"serial number {serial_number!r}: SLCAN wants 4 letters or digits")
@@ -85,6 +92,7 @@ class SlcanAdapterBus(can.BusABC):
         self._slave: int | None = slave
         self.port = os.ttyname(slave)
         self.channel_info = f"emulated SLCAN adapter on {self.port}"
+        self.bus_bitrate = bitrate
         self.counters = SlcanCounters()
         self._serial_reply = f"N{serial_number}\r".encode()
         self._max_queued = max_queued_frames
@@ -102,6 +110,12 @@ class SlcanAdapterBus(can.BusABC):
     def bitrate(self) -> int | None:
         """The bitrate (bit/s) the host set; None before any S or for odd BTR values."""
         return self._bitrate
+
+    @property
+    def mismatched(self) -> bool:
+        """The host set a bitrate other than the bus's: nothing gets through."""
+        return (self.bus_bitrate is not None and self._bitrate is not None
+                and self._bitrate != self.bus_bitrate)
 
     @property
     def btr(self) -> str | None:
@@ -145,6 +159,9 @@ class SlcanAdapterBus(can.BusABC):
         self._fd(self._master)  # raises once shut down
         if not self._open:
             self.counters.dropped_closed += 1
+            return
+        if self.mismatched:
+            self.counters.bitrate_mismatch_frames += 1
             return
         kind = ("rR" if msg.is_remote_frame else "tT")[msg.is_extended_id]
         width = 8 if msg.is_extended_id else 3
@@ -281,6 +298,9 @@ class SlcanAdapterBus(can.BusABC):
         if len(self._frames) >= self._max_queued:
             self.counters.rejected_queue_full += 1
             return _ERROR
+        if self.mismatched:  # sent at the host's bitrate: an error frame on the bus
+            self.counters.bitrate_mismatch_frames += 1
+            return b"Z\r" if extended else b"z\r"
         self._frames.append(can.Message(
             timestamp=time.time(), arbitration_id=int(ident, 16), is_extended_id=extended,
             is_remote_frame=remote, dlc=int(dlc), data=bytes.fromhex(data)))

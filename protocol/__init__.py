@@ -12,7 +12,7 @@ and so is the CAN mapping (`protocol.can`) with its DBC file (`python -m protoco
 """
 
 from .budget import LinkBudget, link_budget
-from .can import CanBudget, CanDecoder, can_budget, encode_can
+from .can import CanBudget, CanDecoder, can_budget, encode_can, encode_can_message
 from .codec import (
     COUNTERS,
     Frame,
@@ -22,6 +22,7 @@ from .codec import (
     decode,
     decode_raw_values,
     encode,
+    encode_message,
     encode_payload,
 )
 from .framing import (
@@ -71,6 +72,8 @@ __all__ = [
     "can_budget",
     "decode_raw_values",
     "encode_can",
+    "encode_can_message",
+    "encode_message",
     "MAX_FRAME_LEN",
     "MAX_PAYLOAD_LEN",
     "MAX_STUFFED_LEN",

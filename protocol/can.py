@@ -32,13 +32,12 @@ link liveness that does not feed it.
 
 from __future__ import annotations
 
-import operator
 import struct
 from collections.abc import Iterable
 from dataclasses import dataclass
 
-from .codec import Frame, decode_raw_values, encode_payload
-from .framing import SEQ_MODULUS
+from .codec import Frame, FrameError, decode_raw_values, encode_payload
+from .framing import checked_seq
 from .messages import BOARD_TO_HOST, BOTH_WAYS, HOST_TO_BOARD, MESSAGES, WHEELS, WIRE_TYPES
 
 NODE_BITS = 4
@@ -184,7 +183,6 @@ def _build() -> tuple[Segment, ...]:
 
 
 SEGMENTS: tuple[Segment, ...] = _build()
-SEGMENTS_BY_FUNCTION: dict[int, Segment] = {s.function: s for s in SEGMENTS}
 _BY_MESSAGE: dict[tuple[str, str], tuple[Segment, ...]] = {}
 for _segment in SEGMENTS:
     _BY_MESSAGE.setdefault((_segment.message, _segment.direction), ())
@@ -211,11 +209,23 @@ def _check_node(board_node: int) -> int:
 def encode_can(name: str, fields, seq: int, sender: str,
                board_node: int = DEFAULT_BOARD_NODE) -> tuple[tuple[int, bytes], ...]:
     """The (11-bit identifier, data) frames of one message, in the order they go out."""
-    _check_node(board_node)
-    seq = operator.index(seq)
-    if not 0 <= seq < SEQ_MODULUS:
-        raise ValueError(f"{name}: seq={seq!r} outside [0, {SEQ_MODULUS - 1}]")
+    return _segments_of(name, encode_payload(name, fields), seq, sender, board_node)
+
+
+def encode_can_message(name: str, fields, seq: int, sender: str,
+                     board_node: int = DEFAULT_BOARD_NODE
+                     ) -> tuple[Frame, tuple[tuple[int, bytes], ...]]:
+    """`encode_can`, and the message as the receiver will assemble it: the fields as the
+    wire carries them (quantised) and ``raw`` the frames' data joined."""
     raws = encode_payload(name, fields)
+    frames = _segments_of(name, raws, seq, sender, board_node)
+    return Frame(name, seq, decode_raw_values(name, raws), b"".join(d for _, d in frames)), frames
+
+
+def _segments_of(name: str, raws: list[int], seq: int, sender: str,
+                 board_node: int) -> tuple[tuple[int, bytes], ...]:
+    _check_node(board_node)
+    seq = checked_seq(seq, name)
     out = []
     for segment in message_segments(name, sender):
         values = [0] * len(segment.signals)
@@ -237,13 +247,19 @@ CAN_COUNTERS = (
 )
 
 
+# The error counters, in the order an error that bumps several names them.
+_ERROR_COUNTERS = ("length_errors", "incomplete_messages", "stray_segments")
+
+
 class CanDecoder:
     """Assembles the messages that ``receiver`` ("host" or "board") gets from CAN frames.
 
-    `feed` takes python-can ``Message`` objects (or anything with ``arbitration_id``,
-    ``is_extended_id``, ``is_remote_frame``, ``is_error_frame`` and ``data``). Frames for
-    other nodes or directions are counted as foreign and ignored, as on any shared bus.
-    At most one partial message per message type is held.
+    `receive` takes python-can ``Message`` objects (or anything with ``arbitration_id``,
+    ``is_extended_id``, ``is_remote_frame``, ``is_error_frame`` and ``data``) and returns
+    the message a frame completed, a `FrameError` for a frame that spoiled one (its
+    ``counter`` names what went wrong, ``"+"``-joined when it was two things), or None.
+    Frames for other nodes or directions are counted as foreign and ignored, as on any
+    shared bus. At most one partial message per message type is held.
     """
 
     def __init__(self, receiver: str, board_node: int = DEFAULT_BOARD_NODE) -> None:
@@ -262,7 +278,6 @@ class CanDecoder:
         self.stray_segments = 0
         self.duplicate_segments = 0
         self.foreign_frames = 0
-        self.foreign_bytes = 0
         self.bytes_discarded = 0
 
     @property
@@ -284,21 +299,22 @@ class CanDecoder:
         return self._segments.get(frame.arbitration_id)
 
     def feed(self, frame) -> Frame | None:
-        """One CAN frame; returns the message it completed, if any. A bad frame bumps a
-        counter and ``bytes_discarded`` (by its data and that of the partial message it
-        spoiled), which is how a caller can tell."""
+        """One CAN frame; the message it completed, if any."""
+        item = self.receive(frame)
+        return item if type(item) is Frame else None
+
+    def receive(self, frame) -> Frame | FrameError | None:
+        """One CAN frame; the message it completed, the error it caused, or None."""
         segment = self.segment_for(frame)
         if segment is None:
             self.foreign_frames += 1
-            self.foreign_bytes += len(frame.data or b"")
             return None
         self.can_frames += 1
         data = bytes(frame.data)
         name = segment.message
         if len(data) != segment.dlc:
             self.length_errors += 1
-            self._discard(name, data)
-            return None
+            return self._discard(name, data, "length_errors")
         values = segment.layout.unpack(data)
         partial = self._partial.get(name)
         if partial is not None and len(partial[2]) == segment.index + 1 and partial[2][-1] == data:
@@ -306,34 +322,41 @@ class CanDecoder:
             # repeat a frame the receiver already took): not a loss.
             self.duplicate_segments += 1
             return None
+        error = None
         if segment.index == 0:
             if name in self._partial:  # the previous one never got its last segment
-                self._discard(name, b"")
+                error = self._discard(name, b"")
             partial = (values[0], [0] * len(MESSAGES[name].fields), [data])
         else:
             if (partial is None or len(partial[2]) != segment.index
                     or values[0] != partial[0] & 0xFF):
                 self.stray_segments += 1
-                self._discard(name, data)
-                return None
+                return self._discard(name, data, "stray_segments")
             partial[2].append(data)
         seq, raws, pieces = partial
         for field_index, position in segment.field_slots:
             raws[field_index] = values[position]
         if segment.index + 1 < segment.count:
             self._partial[name] = partial
-            return None
+            return error
+        # A single-segment message never has a partial one to spoil: no error to lose here.
         self._partial.pop(name, None)
         self.frames_ok += 1
         return Frame(name, seq, decode_raw_values(name, raws), b"".join(pieces))
 
-    def _discard(self, name: str, data: bytes) -> None:
+    def _discard(self, name: str, data: bytes, counter: str | None = None) -> FrameError:
         """Drop ``data`` and the partial message ``name`` (counted as incomplete)."""
+        counters = {counter} if counter else set()
+        lost = len(data)
         partial = self._partial.pop(name, None)
         if partial is not None:
             self.incomplete_messages += 1
-            self.bytes_discarded += sum(len(p) for p in partial[2])
-        self.bytes_discarded += len(data)
+            counters.add("incomplete_messages")
+            lost += sum(len(p) for p in partial[2])
+        self.bytes_discarded += lost
+        return FrameError("+".join(c for c in _ERROR_COUNTERS if c in counters),
+                          f"{name}: a CAN segment lost, out of order or of the wrong length",
+                          discarded=lost)
 
     def feed_all(self, frames: Iterable) -> list[Frame]:
         out = []
@@ -400,12 +423,12 @@ __all__ = [
     "HOST_NODE",
     "MAX_BOARD_NODE",
     "SEGMENTS",
-    "SEGMENTS_BY_FUNCTION",
     "CanBudget",
     "CanDecoder",
     "Segment",
     "can_budget",
     "encode_can",
+    "encode_can_message",
     "frame_bits",
     "message_bits",
     "message_segments",

@@ -32,16 +32,28 @@ from .framing import (
     MIN_FRAME_LEN,
     PROTOCOL_VERSION,
     SEQ_MODULUS,
+    checked_seq,
 )
 from .messages import MESSAGE_LIST, Field, Message
 
 
 class FrameError(ValueError):
-    """A frame that cannot be decoded; ``counter`` names the `FrameDecoder` counter it bumps."""
+    """A frame that cannot be decoded: raised by `decode`, and what a decoder's `receive`
+    returns in a frame's place.
 
-    def __init__(self, counter: str, detail: str) -> None:
-        super().__init__(f"{counter}: {detail}")
+    ``counter`` names the decoder counter it bumps (``"discarded"`` for the rest of an
+    oversize run, which bumps none); ``discarded`` is the wire bytes it lost, delimiter
+    included. When the CRC passed, the header can be trusted and ``type_id`` and ``seq``
+    say what the sender meant to send (a receiver may NACK it); otherwise they are None.
+    """
+
+    def __init__(self, counter: str, detail: str = "", *, discarded: int = 0,
+                 type_id: int | None = None, seq: int | None = None) -> None:
+        super().__init__(f"{counter}: {detail}" if detail else counter)
         self.counter = counter
+        self.discarded = discarded
+        self.type_id = type_id
+        self.seq = seq
 
 
 @dataclass(slots=True)
@@ -113,13 +125,15 @@ class _MessageCodec:
             raise TypeError(f"{self.name}.{name}: {error}") from None
         return raws
 
+    def values(self, raws) -> dict[str, float | int]:
+        """The SI values of raw integers in field order."""
+        return dict(zip(self.names, [raw if counts is None else raw / counts
+                                     for raw, counts in zip(raws, self.counts, strict=True)],
+                        strict=True))
+
     def decode_fields(self, frame: bytes) -> tuple[int, dict[str, float | int]]:
         _, _, seq, *raws = self.frame_struct.unpack_from(frame)
-        values = [
-            raw if counts is None else raw / counts
-            for raw, counts in zip(raws, self.counts, strict=True)
-        ]
-        return seq, dict(zip(self.names, values, strict=True))
+        return seq, self.values(raws)
 
 
 _CODECS: dict[str, _MessageCodec] = {m.name: _MessageCodec(m) for m in MESSAGE_LIST}
@@ -140,9 +154,13 @@ def encode_payload(name: str, fields: Mapping[str, float | int]) -> list[int]:
 
 def decode_raw_values(name: str, raws: Iterable[int]) -> dict[str, float | int]:
     """The SI field values of raw integers in field order (the inverse of `encode_payload`)."""
-    codec = _codec(name)
-    return {field: raw if counts is None else raw / counts
-            for field, raw, counts in zip(codec.names, raws, codec.counts, strict=True)}
+    return _codec(name).values(raws)
+
+
+def _stuffed(codec: _MessageCodec, raws: list[int], seq: int) -> bytes:
+    seq = checked_seq(seq, codec.name)
+    body = codec.frame_struct.pack(PROTOCOL_VERSION, codec.type_id, seq, *raws)
+    return cobs.encode(body + CRC.pack(crc_hqx(body, CRC_INIT))) + DELIMITER
 
 
 def encode(name: str, fields: Mapping[str, float | int], seq: int) -> bytes:
@@ -152,12 +170,15 @@ def encode(name: str, fields: Mapping[str, float | int], seq: int) -> bytes:
     fields). ``seq`` is the sender's u16 sequence number; wrapping it is the caller's job.
     """
     codec = _codec(name)
+    return _stuffed(codec, codec.raw_values(fields), seq)
+
+
+def encode_message(name: str, fields: Mapping[str, float | int], seq: int) -> Frame:
+    """`encode` as the receiver will see it: the wire bytes in ``raw`` and the fields as
+    the wire carries them (quantised), exactly what `decode` of those bytes gives."""
+    codec = _codec(name)
     raws = codec.raw_values(fields)
-    seq = operator.index(seq)
-    if not 0 <= seq < SEQ_MODULUS:
-        raise ValueError(f"{name}: seq={seq!r} outside [0, {SEQ_MODULUS - 1}]")
-    body = codec.frame_struct.pack(PROTOCOL_VERSION, codec.type_id, seq, *raws)
-    return cobs.encode(body + CRC.pack(crc_hqx(body, CRC_INIT))) + DELIMITER
+    return Frame(name, seq, codec.values(raws), _stuffed(codec, raws, seq))
 
 
 def _decode_stuffed(stuffed: bytes) -> Frame:
@@ -170,15 +191,19 @@ def _decode_stuffed(stuffed: bytes) -> Frame:
         raise FrameError("framing_errors", f"{len(frame)} bytes is shorter than a header + CRC")
     if crc_hqx(frame[:-CRC_SIZE], CRC_INIT) != int.from_bytes(frame[-CRC_SIZE:], "little"):
         raise FrameError("crc_errors", "CRC mismatch")
+    # The CRC passed: the header can be trusted, and a receiver may NACK by type and seq.
+    type_id, seq = frame[1], int.from_bytes(frame[2:4], "little")
     if frame[0] != PROTOCOL_VERSION:
-        raise FrameError("version_errors", f"protocol version {frame[0]}, not {PROTOCOL_VERSION}")
-    codec = _CODECS_BY_ID.get(frame[1])
+        raise FrameError("version_errors", f"protocol version {frame[0]}, not {PROTOCOL_VERSION}",
+                         type_id=type_id, seq=seq)
+    codec = _CODECS_BY_ID.get(type_id)
     if codec is None:
-        raise FrameError("unknown_type", f"message type id 0x{frame[1]:02x}")
+        raise FrameError("unknown_type", f"message type id 0x{type_id:02x}", type_id=type_id,
+                         seq=seq)
     if len(frame) != codec.frame_len:
         raise FrameError(
-            "length_errors", f"{codec.name} frame of {len(frame)} bytes, not {codec.frame_len}"
-        )
+            "length_errors", f"{codec.name} frame of {len(frame)} bytes, not {codec.frame_len}",
+            type_id=type_id, seq=seq)
     seq, fields = codec.decode_fields(frame)
     return Frame(codec.name, seq, fields, stuffed + DELIMITER)
 
@@ -208,13 +233,20 @@ COUNTERS = (
 
 
 class FrameDecoder:
-    """Splits a byte stream at 0x00 delimiters and decodes the frames in it.
+    """Splits a byte stream at 0x00 delimiters and decodes the frames in it: the one stream
+    framer of the serial link.
 
     Bad frames are counted and skipped; decoding resumes at the next delimiter. At most
     ``MAX_STUFFED_LEN`` bytes are buffered: a longer run without a delimiter is counted as
     one oversize frame and dropped up to the next 0x00. ``bytes_discarded`` counts every
     wire byte (delimiter included) that did not end up in a good frame; bare delimiters
     between frames are idle fill, not discards.
+
+    `receive` returns what the bytes completed, in order: each good `Frame`, and in place
+    of each bad one a `FrameError` with the bytes it lost. An oversize run gives two: the
+    ``oversize_frames`` error when the buffer would overflow, and a ``"discarded"`` one
+    with the rest of the run when its delimiter comes (`discard_run` holds that rest until
+    then). `feed` returns the good frames only.
 
     After `join_stream` (a receiver that starts listening to a stream in progress), a first
     piece that does not decode is the tail of a frame sent before it listened: it counts
@@ -225,6 +257,7 @@ class FrameDecoder:
         self._pending = bytearray()
         self._discarding = False
         self._joining = False
+        self.discard_run = 0
         self.joined_mid_frame = 0
         self.frames_ok = 0
         self.crc_errors = 0
@@ -251,9 +284,16 @@ class FrameDecoder:
 
     def feed(self, data: bytes | bytearray | memoryview) -> list[Frame]:
         """Consume received bytes; return the frames they completed, in order."""
+        return [item for item in self.receive(data) if type(item) is Frame]
+
+    def receive(self, data: bytes | bytearray | memoryview,
+                ends: list[int] | None = None) -> list[Frame | FrameError]:
+        """Consume received bytes; return the frames and errors they completed, in order.
+        With ``ends``, append to it where in ``data`` each one ended (the offset just past
+        its last byte), for a receiver that times each by its last byte's arrival."""
         if not isinstance(data, bytes):
             data = bytes(data)
-        frames = []
+        items: list[Frame | FrameError] = []
         start = 0
         while (end := data.find(0, start)) >= 0:
             if self._pending:
@@ -265,47 +305,61 @@ class FrameDecoder:
             joining, self._joining = self._joining, False
             if self._discarding:
                 self._discarding = False
+                run = self.discard_run + len(chunk) + 1
+                self.discard_run = 0
                 self.bytes_discarded += len(chunk) + 1
+                items.append(FrameError("discarded", "the rest of an oversize run",
+                                        discarded=run))
             elif chunk:
-                self._decode_chunk(chunk, frames, joining)
-        self._hold(data[start:])
-        return frames
+                items.append(self._decode_chunk(chunk, joining))
+            else:
+                continue
+            if ends is not None:
+                ends.append(start)
+        tail = len(data) - start
+        if tail:
+            error = self._hold(data, start, tail)
+            if error is not None:
+                items.append(error)
+                if ends is not None:
+                    ends.append(len(data))
+        return items
 
-    def _decode_chunk(self, chunk: bytes, frames: list[Frame], joining: bool = False) -> None:
+    def _decode_chunk(self, chunk: bytes, joining: bool) -> Frame | FrameError:
         if len(chunk) > MAX_STUFFED_LEN:
             self.oversize_frames += 1
             self.bytes_discarded += len(chunk) + 1
-            return
+            return FrameError("oversize_frames", f"{len(chunk)} stuffed bytes > {MAX_STUFFED_LEN}",
+                              discarded=len(chunk) + 1)
         try:
-            frames.append(_decode_stuffed(chunk))
-        except FrameError as error:
-            counter = "joined_mid_frame" if joining else error.counter
-            setattr(self, counter, getattr(self, counter) + 1)
+            frame = _decode_stuffed(chunk)
+        except FrameError as caught:
+            error = caught if not joining else FrameError(
+                "joined_mid_frame", "the tail of a frame sent before this receiver listened")
+            setattr(self, error.counter, getattr(self, error.counter) + 1)
             self.bytes_discarded += len(chunk) + 1
-        else:
-            self.frames_ok += 1
+            error.discarded = len(chunk) + 1
+            return error
+        self.frames_ok += 1
+        return frame
 
-    def _hold(self, tail: bytes) -> None:
-        if not tail:
-            return
+    def _hold(self, data: bytes, start: int, tail: int) -> FrameError | None:
         if self._discarding:
-            self.bytes_discarded += len(tail)
-        elif len(self._pending) + len(tail) > MAX_STUFFED_LEN:
+            self.bytes_discarded += tail
+            self.discard_run += tail
+        elif len(self._pending) + tail > MAX_STUFFED_LEN:
             # Drop now rather than at the delimiter: a stream that never sends 0x00 must
             # not grow the buffer.
+            dropped = len(self._pending) + tail
             self.oversize_frames += 1
-            self.bytes_discarded += len(self._pending) + len(tail)
+            self.bytes_discarded += dropped
             self._pending.clear()
             self._discarding = True
+            return FrameError("oversize_frames", f"{dropped} bytes without a delimiter",
+                              discarded=dropped)
         else:
-            self._pending += tail
-
-    def decode_all(self, chunks: Iterable[bytes]) -> list[Frame]:
-        """Feed several chunks; convenience for tests and log replay."""
-        frames = []
-        for chunk in chunks:
-            frames.extend(self.feed(chunk))
-        return frames
+            self._pending += data[start:]
+        return None
 
 
 class SequenceTracker:

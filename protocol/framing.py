@@ -19,6 +19,7 @@ dropout would be invisible to gap counting; u16 wraps after 11 minutes.
 
 from __future__ import annotations
 
+import operator
 import struct
 from binascii import crc_hqx
 
@@ -60,12 +61,20 @@ def crc16(data: bytes) -> int:
     return crc_hqx(data, CRC_INIT)
 
 
+def checked_seq(seq, what: str = "") -> int:
+    """``seq`` as a sender's u16 sequence number; ValueError (naming ``what``) if it is not one."""
+    seq = operator.index(seq)
+    if not 0 <= seq < SEQ_MODULUS:
+        prefix = f"{what}: " if what else ""
+        raise ValueError(f"{prefix}seq={seq!r} outside [0, {SEQ_MODULUS - 1}]")
+    return seq
+
+
 def frame_bytes(type_id: int, seq: int, payload: bytes, version: int = PROTOCOL_VERSION) -> bytes:
     """Header + payload + CRC: the frame before stuffing."""
     if len(payload) > MAX_PAYLOAD_LEN:
         raise ValueError(f"payload of {len(payload)} bytes exceeds {MAX_PAYLOAD_LEN}")
-    if not 0 <= seq < SEQ_MODULUS:
-        raise ValueError(f"seq={seq!r} outside [0, {SEQ_MODULUS - 1}]")
+    seq = checked_seq(seq)
     body = HEADER.pack(version, type_id, seq) + payload
     return body + CRC.pack(crc_hqx(body, CRC_INIT))
 

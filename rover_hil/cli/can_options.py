@@ -1,46 +1,11 @@
-"""The CAN options that ``emulate`` and ``drive`` share, and what they resolve to.
-
-Light on purpose (click only, python-can on demand): ``python -m firmware_sim`` and
-``python -m rover_hil.host`` import it without the rest of the command line.
-"""
+"""The CAN options that ``emulate`` and ``drive`` share, as a `rover_hil.link.can.CanConfig`."""
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
-
 import click
 
-DEFAULT_BITRATE = 500_000  # protocol.can.DEFAULT_BITRATE, without importing the protocol here
-
-
-@dataclass(frozen=True)
-class CanSettings:
-    """What the command line said about the CAN bus; None: python-can's configuration."""
-
-    interface: str | None = None
-    channel: str | None = None
-    bitrate: int | None = None
-    node: int = 1
-    options: dict = field(default_factory=dict)
-    config_file: str | None = None
-    log: str | None = None
-
-    @property
-    def any_given(self) -> bool:
-        """Whether the command line said anything about CAN at all."""
-        return self != CanSettings()
-
-    @property
-    def given(self) -> bool:
-        return (self.interface is not None or self.channel is not None
-                or self.config_file is not None)
-
-    def resolved(self) -> dict:
-        """The python-can bus configuration (`rover_hil.transport.can_bus.resolve_can_config`)."""
-        from rover_hil.transport.can_bus import resolve_can_config
-
-        return resolve_can_config(self.interface, self.channel, self.bitrate, self.config_file,
-                                  self.options)
+from protocol.can import DEFAULT_BITRATE
+from rover_hil.link.can_config import CanConfig
 
 
 def parse_bus_options(pairs: tuple[str, ...]) -> dict:
@@ -87,9 +52,9 @@ def can_bus_options(function):
     return function
 
 
-def can_settings_from(kwargs: dict) -> CanSettings:
+def can_config_from(kwargs: dict) -> CanConfig:
     """Pops the options `can_bus_options` added."""
-    return CanSettings(
+    return CanConfig(
         interface=kwargs.pop("can_interface"),
         channel=kwargs.pop("can_channel"),
         bitrate=kwargs.pop("can_bitrate"),

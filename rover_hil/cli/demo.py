@@ -1,120 +1,18 @@
-"""``rover-hil emulate``, ``drive`` and ``demo``: the closed loop over the serial link.
+"""``rover-hil demo``: the paper's Fig. 12 over the HIL loop, speed control then slip control.
 
-- ``emulate`` (defined in `firmware_sim.cli`, also ``python -m firmware_sim``): the
-  emulated boards and the plant process behind them, on a new pty or a given port.
-- ``drive`` (defined in `rover_hil.host.cli`, also ``python -m rover_hil.host``):
-  the host station against whatever is on a port, emulated or real.
-- ``demo``: both, in separate processes over a real pty, and a scenario end to end.
+Each run is the real harness (`rover_hil.scenarios.run`): the emulated boards and their
+plant in a child process, the host station in this one, over a real pty in lockstep.
 """
 
 from __future__ import annotations
 
-import contextlib
 import json
-import os
-import signal
-import subprocess
-import sys
 import time
 from pathlib import Path
 
 import click
 
-from rover_hil.cli.drive import run_station
-
-from .can_options import CanSettings
-
-# ---- demo ----------------------------------------------------------------------------------
-
-def _process_gone(pid: int) -> bool:
-    try:
-        os.kill(pid, 0)
-    except ProcessLookupError:
-        return True
-    except PermissionError:
-        return False
-    try:  # a zombie nobody reaped yet has exited all the same
-        return Path(f"/proc/{pid}/stat").read_text().split(") ")[1].startswith("Z")
-    except (OSError, IndexError):
-        return True
-
-
-def start_emulator(out_dir: Path, *, terrain: str, seed: int, pace: bool, lockstep: bool = True,
-                   extra: tuple[str, ...] = (), timeout_s: float = 300.0, link: str = "serial"):
-    """Start ``python -m firmware_sim`` (= ``rover-hil emulate``) on a pty (serial), or with
-    an emulated SLCAN adapter on a pty (CAN); wait until ready."""
-    ready = out_dir / "emulator-ready.json"
-    with contextlib.suppress(FileNotFoundError):
-        ready.unlink()
-    where = ["--pty"] if link == "serial" else ["--link", "can"]
-    command = [sys.executable, "-m", "rover_hil", "emulate", *where, "--pace" if pace else "--no-pace",
-               "--lockstep" if lockstep else "--realtime",
-               "--terrain", terrain, "--seed", str(seed), "--truth-log", str(out_dir / "truth.csv"),
-               "--ready-file", str(ready), "--stats-file", str(out_dir / "board-stats.json"), *extra]
-    console = open(out_dir / "emulator.log", "w")  # noqa: SIM115 - handed to the child
-    process = subprocess.Popen(command, stdout=console, stderr=subprocess.STDOUT,
-                               stdin=subprocess.DEVNULL)
-    console.close()
-    deadline = time.monotonic() + timeout_s
-    while not ready.exists():
-        if process.poll() is not None:
-            lines = (out_dir / "emulator.log").read_text().strip().splitlines()
-            raise click.ClickException(f"the emulator exited during start-up: "
-                                       f"{lines[-1] if lines else 'no message'}")
-        if time.monotonic() > deadline:
-            stop_emulator(process, None)
-            raise click.ClickException(f"the emulator did not become ready within {timeout_s:g} s")
-        time.sleep(0.005)
-    return process, json.loads(ready.read_text())
-
-
-def stop_emulator(process, info: dict | None, timeout_s: float = 15.0) -> list[int]:
-    """SIGTERM the emulator, reap it, and return the pids still alive (should be none)."""
-    if process.poll() is None:
-        process.send_signal(signal.SIGTERM)
-        try:
-            process.wait(timeout_s)
-        except subprocess.TimeoutExpired:
-            process.kill()
-            process.wait()
-    left = []
-    if info is not None and not _process_gone(info["plant_pid"]):
-        left.append(info["plant_pid"])
-        with contextlib.suppress(ProcessLookupError):
-            os.kill(info["plant_pid"], signal.SIGKILL)
-    return left
-
-
-def run_one(out_dir: Path, scenario, controller_name: str, *, seed: int, pace: bool,
-            velocity_source: str, slip_target: float | None, label: str,
-            link: str = "serial") -> dict:
-    """One controller on one scenario, emulator and station in separate processes over a
-    pty, in lockstep; returns the station's summary with the truth metrics under
-    ``truth``."""
-    from rover_hil.cli.drive import controller_from, link_from_ready, show_progress
-    from rover_hil.host.station import StationConfig
-    from rover_hil.reports.traction import load_truth, run_metrics
-
-    out_dir.mkdir(parents=True, exist_ok=True)
-    controller = controller_from(controller_name, scenario, slip_target=slip_target,
-                                 velocity_source=velocity_source)
-    process, info = start_emulator(out_dir, terrain=scenario.source_arg, seed=seed, pace=pace,
-                                   link=link)
-    try:
-        # The watchdog is generous: the demo is about traction, not about a loaded machine.
-        can_log = CanSettings(log=str(out_dir / "can.log")) if link == "can" else None
-        summary = run_station(link_from_ready(info, can=can_log), controller=controller,
-                              duration_s=scenario.duration_s, log_path=out_dir / "link.csv",
-                              station_config=StationConfig(watchdog_timeout_s=2.0),
-                              progress=lambda done, total: show_progress(done, total, label))
-    finally:
-        orphans = stop_emulator(process, info)
-    if orphans:
-        raise click.ClickException(f"the plant process {orphans} outlived the emulator (killed now)")
-    if summary["stopped_by"].startswith("fault"):
-        raise click.ClickException(f"the board reported a fault ({summary['fault']['fault_flags']})")
-    summary["truth"] = run_metrics(load_truth(out_dir / "truth.csv"))
-    return summary
+from .options import controller_from, end_progress_line, show_progress
 
 
 @click.command(short_help="The paper's Fig. 12 over the HIL loop: speed control, then slip control.")
@@ -153,6 +51,7 @@ def demo(out_dir, scenario_name, velocity_source, slip_target, seed, pace, link,
         slope_start_time_s,
     )
     from rover_hil.scenarios import ScenarioError, load_scenario
+    from rover_hil.scenarios.run import RunError, run_scenario
 
     try:
         scenario = load_scenario(scenario_name)
@@ -166,11 +65,19 @@ def demo(out_dir, scenario_name, velocity_source, slip_target, seed, pace, link,
     summaries = {}
     for name in ("speed", "slip"):
         click.echo(f"{scenario.name}: {name} control ...", err=True)
-        summaries[name] = run_one(out_dir / name, scenario, name, seed=seed, pace=pace,
-                                  velocity_source=velocity_source, slip_target=slip_target,
-                                  label=f"  {name:5s} ", link=link)
+        controller = controller_from(name, scenario, slip_target=slip_target,
+                                     velocity_source=velocity_source)
+        label = f"  {name:5s} "
+        try:
+            summaries[name] = run_scenario(
+                out_dir / name, scenario, controller, seed=seed, pace=pace, link=link,
+                progress=lambda done, total, label=label: show_progress(done, total, label))
+        except RunError as exc:
+            raise click.ClickException(str(exc)) from None
+        finally:
+            end_progress_line()
     truths = {name: load_truth(out_dir / name / "truth.csv") for name in summaries}
-    start_x = scenario.terrain_spec.get("start_x_m")
+    start_x = scenario.terrain.get("start_x_m")
     onset = slope_start_time_s(truths["speed"], start_x) if start_x is not None else None
     title = f"{scenario.name}: {scenario.description}"
     plot_fig12(truths, out_dir / "fig12.png", title, onset)

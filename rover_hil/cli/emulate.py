@@ -1,8 +1,7 @@
-"""``rover-hil emulate``: the emulated boards and their plant, on a pty or a serial port.
+"""``rover-hil emulate``: the emulated boards and their plant, on a pty, a port or a CAN bus.
 
-Defined here rather than in ``rover_hil.cli`` so that ``python -m firmware_sim`` starts
-the boards without importing the rest of the command line (and its numba start-up):
-the same command either way.
+The terrain (a short form, or a scenario's) and the wheel model file are resolved and
+checked here, before the slow plant start; the boards get a terrain spec and a path.
 """
 
 from __future__ import annotations
@@ -13,7 +12,8 @@ import click
 
 from firmware_sim.config import BoardConfig
 from firmware_sim.emulator import EmulatorError, ServeOptions, serve
-from rover_hil.cli.can_options import can_bus_options, can_settings_from
+
+from .can_options import can_bus_options, can_config_from
 
 
 @click.command()
@@ -51,12 +51,6 @@ from rover_hil.cli.can_options import can_bus_options, can_settings_from
                    "host's CONFIGURE sets it.")
 @click.option("--watchdog", type=click.FloatRange(min=0.0, max=65.535), default=0.25,
               show_default=True, help="Power-up watchdog timeout (s); CONFIGURE sets it.")
-@click.option("--busy-wait/--no-busy-wait", default=None,
-              help="Poll instead of sleeping while an answer is due within 2 ms (the plant's "
-                   "reply, the host's next command), the boards and the plant kept to one "
-                   "CPU: a faster loop for a CPU's worth of polling. Default: on in lockstep "
-                   "without pacing, where two or more CPUs are usable. Turn it off for runs "
-                   "that share the CPUs (a sweep).")
 @click.option("--response-time", type=click.FloatRange(min=0.0, max=1.0),
               default=BoardConfig.response_time_s, show_default=True,
               help="Paced: the firmware's time (s) from a command's last byte to its answer's "
@@ -74,19 +68,21 @@ from rover_hil.cli.can_options import can_bus_options, can_settings_from
 @can_bus_options
 @click.option("--json", "as_json", is_flag=True, help="Print the exit statistics as JSON.")
 def emulate(link, use_pty, port, baud, pace, lockstep, terrain, scenario, suspension, seed,
-            control_period, telemetry_rate, watchdog, busy_wait, response_time, truth_log,
+            control_period, telemetry_rate, watchdog, response_time, truth_log,
             ready_file, stats_file, model, as_json, **can_kwargs):
     """Emulated rover boards and the plant behind them, until SIGINT or SIGTERM."""
-    can_settings = can_settings_from(can_kwargs)
+    can_config = can_config_from(can_kwargs)
     if use_pty and port:
         raise click.UsageError("give either --pty or --port, not both")
     if link == "can" and (use_pty or port):
         raise click.UsageError("--pty and --port are for --link serial; a CAN bus is "
                                "--can-interface/--can-channel")
-    if link == "serial" and can_settings.any_given:
+    if link == "serial" and can_config.any_given:
         raise click.UsageError("the --can-* options need --link can")
     if scenario is not None:
         terrain = scenario
+    terrain_spec = _terrain(terrain)
+    model_description = _model_description(model)
     try:
         config = BoardConfig(time_mode="lockstep" if lockstep else "realtime",
                              control_period_s=control_period, telemetry_rate_hz=telemetry_rate,
@@ -94,10 +90,10 @@ def emulate(link, use_pty, port, baud, pace, lockstep, terrain, scenario, suspen
                              response_time_s=response_time)
     except ValueError as exc:
         raise click.UsageError(str(exc)) from None
-    options = ServeOptions(port=port, baud=baud, pace=pace, terrain=terrain,
-                           suspension=suspension, truth_log=truth_log, ready_file=ready_file,
-                           stats_file=stats_file, link=link, can=can_settings, model=model,
-                           busy_wait=busy_wait)
+    options = ServeOptions(port=port, baud=baud, pace=pace, terrain=terrain_spec,
+                           terrain_name=terrain, suspension=suspension, truth_log=truth_log,
+                           ready_file=ready_file, stats_file=stats_file, link=link,
+                           can=can_config, model=model, model_description=model_description)
     try:
         stats = serve(config, options, announce=lambda text: click.echo(text))
     except EmulatorError as exc:
@@ -108,6 +104,32 @@ def emulate(link, use_pty, port, baud, pace, lockstep, terrain, scenario, suspen
         board = stats["board"]
         click.echo(f"stopped: {board['frames_rx']} frames in, {board['frames_tx']} out, "
                    f"board time {stats['board_time_s']:.3f} s")
+
+
+def _terrain(text: str) -> dict:
+    """The terrain spec of ``--terrain``/``--scenario``, built once to check it."""
+    from rover_hil.plant.terrain import TerrainError, terrain_from_spec
+    from rover_hil.scenarios import resolve_terrain
+
+    try:
+        spec = resolve_terrain(text)
+        terrain_from_spec(spec)
+    except TerrainError as exc:
+        raise click.ClickException(str(exc)) from None
+    return spec
+
+
+def _model_description(path: str | None) -> str:
+    """The plant's wheel model in one line; a file the plant cannot run is one sentence."""
+    if path is None:
+        return ServeOptions.model_description
+    from rover_hil.plant.build import describe_model, load_plant_model
+    from rover_hil.wheel.errors import ModelFileError
+
+    try:
+        return describe_model(load_plant_model(path), path)
+    except ModelFileError as exc:
+        raise click.ClickException(str(exc)) from None
 
 
 commands = [emulate]

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+import sys
 
 import click
 import numpy as np
@@ -87,3 +88,55 @@ def model_options_from(kwargs: dict) -> ModelOptions:
              ("exit_angle", "rear_stress", "cohesion_unit", "vertical_balance", "static_sinkage")}
     literal = kwargs.pop("literal")
     return LITERAL if literal else ModelOptions(**flags)
+
+
+def _controller_kwargs(options: tuple[str, ...]) -> dict[str, float | str]:
+    """``NAME=VALUE`` pairs; a VALUE that reads as a number is passed as one."""
+    kwargs: dict[str, float | str] = {}
+    for option in options:
+        name, sep, value = option.partition("=")
+        if not sep or not name.strip() or not value.strip():
+            raise click.BadParameter(f"{option!r}: use NAME=VALUE", param_hint="--set")
+        try:
+            kwargs[name.strip()] = float(value)
+        except ValueError:
+            kwargs[name.strip()] = value.strip()
+    return kwargs
+
+
+def controller_from(name: str, scenario=None, *, slip_target: float | None = None,
+                    velocity_source: str | None = None, options: tuple[str, ...] = ()):
+    """A controller from its name: the scenario's settings for it, then the explicit
+    options (``--slip-target``, ``--velocity-source``), then ``--set`` pairs."""
+    kwargs: dict = dict(getattr(scenario, name, {}) or {}) if scenario is not None else {}
+    if name == "slip":
+        if slip_target is not None:
+            kwargs["target_slip"] = slip_target
+        if velocity_source is not None:
+            kwargs["estimator"] = velocity_source
+    elif slip_target is not None or velocity_source not in (None, "external"):
+        raise click.UsageError("--slip-target and --velocity-source apply to --controller slip")
+    kwargs.update(_controller_kwargs(options))
+    return _build_controller(name, kwargs)
+
+
+def _build_controller(name: str, kwargs: dict):
+    from rover_hil.host.control import make_controller
+
+    try:
+        return make_controller(name, kwargs)
+    except ValueError as exc:
+        raise click.BadParameter(str(exc), param_hint="--set") from None
+
+
+def show_progress(done_s: float, total_s: float, label: str = "") -> None:
+    """A status line rewritten in place on a terminal's stderr (a --json stdout stays
+    pure; logs and pipes get nothing, so errors stay one sentence)."""
+    if sys.stderr.isatty():
+        click.echo(f"\r{label}t = {done_s:6.2f} / {total_s:g} s board time ", err=True, nl=False)
+
+
+def end_progress_line() -> None:
+    """End a `show_progress` line, if one was drawn."""
+    if sys.stderr.isatty():
+        click.echo("", err=True)

@@ -12,8 +12,8 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from protocol.can import DEFAULT_BOARD_NODE, CanDecoder
-from protocol.wire_format import CanFormat
+from protocol import Frame
+from protocol.can import BOARD, DEFAULT_BOARD_NODE, HOST, CanDecoder
 
 from .recorder import Recorder
 
@@ -27,11 +27,13 @@ def replay_can_log(path, stream=None, board_node: int = DEFAULT_BOARD_NODE) -> d
     (the station summary's link part: frames, errors, sequence gaps, by type)."""
     import can
 
-    host_format = CanFormat("host", board_node)
-    commands = CanDecoder("board", board_node)  # assembles what the host sent
+    from rover_hil.link.can import decoder_counters
+
+    commands = CanDecoder(BOARD, board_node)  # assembles what the host sent
+    replies = CanDecoder(HOST, board_node)  # and what the boards sent, as the host did
     recorder: Recorder | None = None
     first_timestamp = 0.0
-    frames = 0
+    frames = bytes_rx = good_bytes_rx = 0
     try:
         reader = can.LogReader(str(path))
     except (OSError, ValueError, TypeError) as exc:
@@ -41,23 +43,26 @@ def replay_can_log(path, stream=None, board_node: int = DEFAULT_BOARD_NODE) -> d
             if recorder is None:
                 first_timestamp = message.timestamp
                 # Rows carry the log's times; the recorder's own clock is not used.
-                recorder = Recorder(stream, wire_format=host_format, clock=lambda: 0.0,
-                                    start_time=0.0)
+                recorder = Recorder(stream, clock=lambda: 0.0, start_time=0.0)
             frames += 1
             when = message.timestamp - first_timestamp
             if commands.segment_for(message) is not None:
                 command = commands.feed(message)
                 if command is not None:
-                    wire = host_format.encode(command.msg_type, command.fields, command.seq)
-                    recorder.sent(wire, wall_time_s=when)
-            else:
-                recorder.receive([message], wall_time_s=when)
+                    recorder.sent(command, wall_time_s=when)
+                continue
+            bytes_rx += len(message.data)
+            item = replies.receive(message)
+            if item is not None:
+                if type(item) is Frame:
+                    good_bytes_rx += len(item.raw)
+                recorder.received([(when, item)])
     except (ValueError, IndexError, UnicodeDecodeError) as exc:
         raise CanLogError(f"{path}: not a CAN log python-can can read ({exc})") from None
     if recorder is None:
         raise CanLogError(f"{path}: no CAN frames in it")
     recorder.close()
-    summary = recorder.summary()
+    summary = {**decoder_counters(replies, bytes_rx, good_bytes_rx), **recorder.summary()}
     summary.update(log=str(Path(path)), can_frames=frames, board_node=board_node,
                    host_incomplete_messages=commands.incomplete_messages,
                    host_stray_segments=commands.stray_segments)

@@ -1,4 +1,4 @@
-"""The recorder: every frame sent and received, and every discarded byte, in one CSV log.
+"""The recorder: every message sent and received, and every counted error, in one CSV log.
 
 Log format (CSV, one header line, then one row per event, in the order they happened):
 
@@ -26,10 +26,12 @@ Log format (CSV, one header line, then one row per event, in the order they happ
 - ``diag_<name>``: on SET_DUTY rows the controller's ``diagnostics()`` of that cycle
   (the names it returned after ``reset()``); ``diagnostics_extra``: any further names, as JSON.
 
-Nothing received is silently dropped: every byte read is in a good frame, on an error
-row, idle fill (bare delimiters) or still buffered, and `Recorder.summary` adds them up.
-Over CAN, frames for other nodes (a shared bus) are counted as ``foreign_frames``; the
-python-can log (``drive --can-log``) has them all.
+The recorder decodes nothing: it writes the rows of what the link (`rover_hil.link`)
+delivered and what the station sent, and counts them. Nothing received is silently
+dropped: every byte read is in a good frame, on an error row, idle fill (bare
+delimiters) or still buffered, and the link's counters add them up. Over CAN, frames for
+other nodes (a shared bus) are counted as ``foreign_frames``; the python-can log
+(``drive --can-log``) has them all.
 """
 
 from __future__ import annotations
@@ -40,10 +42,7 @@ import json
 import time
 from collections import Counter
 
-from protocol import MESSAGES, SequenceTracker
-from protocol.wire_format import SERIAL
-
-ERROR_COUNTERS = SERIAL.error_counters
+from protocol import MESSAGES, Frame, SequenceTracker
 
 BASE_COLUMNS = ("wall_time_s", "direction", "msg_type", "seq", "seq_gap", "bytes", "error")
 
@@ -65,14 +64,15 @@ def log_columns(diagnostic_names=()) -> tuple[str, ...]:
 
 
 class Recorder:
-    """Decodes what the station reads, logs it and what it sends, and keeps the counts.
+    """Logs what the station receives and sends, and keeps the counts.
 
-    Rows are queued by `receive`, `sent` and `event` and written by `flush`, so the
-    station can send its command first and write the log while the boards work.
+    Rows are queued by `received`, `sent` and `event` and written by `flush`, so the
+    station can send its command first and write the log while the boards work. Times are
+    on ``clock`` (the link's: ``time.monotonic``), logged as seconds since ``start_time``.
     """
 
     def __init__(self, stream: io.TextIOBase | None = None, diagnostic_names=(),
-                 clock=time.monotonic, start_time: float | None = None, wire_format=SERIAL):
+                 clock=time.monotonic, start_time: float | None = None):
         self.columns = log_columns(diagnostic_names)
         self._index = {name: i for i, name in enumerate(self.columns)}
         self._diagnostic_names = tuple(diagnostic_names)
@@ -87,118 +87,45 @@ class Recorder:
             self._writer.writerow(self.columns)
         self.clock = clock
         self.start_time = clock() if start_time is None else start_time
-        self.wire_format = wire_format
-        self.decoder = wire_format.decoder()
-        self._error_names = wire_format.discard_counters
-        self._error_counts = [0] * len(self._error_names)
-        if wire_format.name == "can":
-            self.receive = self._receive_can
-        self.frames_tx_wire = 0  # serial frames or CAN frames
         self.sequence = SequenceTracker()
         self._pending: list[tuple] = []
-        self._discard_carry = 0  # bytes of an oversize run not yet on an error row
-        self.frames_tx = 0
-        self.bytes_rx = 0
-        self.bytes_tx = 0
-        self.good_frame_bytes_rx = 0
         self.rx_by_type: Counter[str] = Counter()
         self.tx_by_type: Counter[str] = Counter()
+        self.errors: Counter[str] = Counter()
         self.events: Counter[str] = Counter()
         self.error_rows = 0
 
     def now(self) -> float:
         return self.clock() - self.start_time
 
-    def join_stream(self) -> None:
-        """The station has just flushed its input: what comes next may begin mid-frame."""
-        self.decoder.join_stream()
-
     # ---- input ---------------------------------------------------------------------------
 
-    def receive(self, data: bytes, wall_time_s: float | None = None) -> list:
-        """Decode received bytes; return the good frames (their rows are queued)."""
-        if not data:
-            return []
-        if wall_time_s is None:
-            wall_time_s = self.now()
-        self.bytes_rx += len(data)
-        decoder = self.decoder
+    def received(self, items) -> list[Frame]:
+        """Log what a link's ``poll`` returned, (time, frame or error) pairs; return the
+        frames."""
         frames = []
-        start = 0
-        length = len(data)
-        # One delimited piece at a time, so that every decoder error is its own row.
-        while start < length:
-            end = data.find(0, start)
-            end = length if end < 0 else end + 1
-            before = decoder.bytes_discarded
-            got = decoder.feed(data[start:end])
-            start = end
-            discarded = decoder.bytes_discarded - before
-            if discarded:  # every decoder error discards bytes: only then look for which
-                changed = self._changed_error_counters()
-                if changed:
-                    self._error_row(wall_time_s, "+".join(changed), discarded)
-                else:  # the rest of an oversize run: one row for it when its delimiter comes
-                    self._discard_carry += discarded
-                    if data[end - 1] == 0:
-                        self._error_row(wall_time_s, "discarded", 0)
-            for frame in got:
-                self._received(frame, wall_time_s)
-                frames.append(frame)
+        start = self.start_time
+        pending = self._pending
+        for when, item in items:
+            if type(item) is Frame:
+                gap = self.sequence.update(item.seq)
+                self.rx_by_type[item.msg_type] += 1
+                pending.append((when - start, "rx", item, gap))
+                frames.append(item)
+            else:
+                self.error_rows += 1
+                self.errors[item.counter] += 1
+                pending.append((when - start, None, item.counter, item.discarded))
         return frames
-
-    def _received(self, frame, wall_time_s: float) -> None:
-        gap = self.sequence.update(frame.seq)
-        self.rx_by_type[frame.msg_type] += 1
-        self.good_frame_bytes_rx += len(frame.raw)
-        self._pending.append((wall_time_s, "rx", frame, gap))
-
-    def _changed_error_counters(self) -> list[str]:
-        counts = [getattr(self.decoder, c) for c in self._error_names]
-        changed = [c for c, now, old in zip(self._error_names, counts, self._error_counts,
-                                            strict=True) if now != old]
-        self._error_counts = counts
-        return changed
-
-    def _receive_can(self, messages, wall_time_s: float | None = None) -> list:
-        """Decode received CAN frames (python-can Messages); return the completed messages."""
-        if not messages:
-            return []
-        if wall_time_s is None:
-            wall_time_s = self.now()
-        decoder, frames = self.decoder, []
-        for message in messages:
-            self.bytes_rx += len(message.data)
-            before = decoder.bytes_discarded
-            frame = decoder.feed(message)
-            discarded = decoder.bytes_discarded - before
-            if discarded:
-                self._error_row(wall_time_s, "+".join(self._changed_error_counters()), discarded)
-            if frame is not None:
-                self._received(frame, wall_time_s)
-                frames.append(frame)
-        return frames
-
-    def _error_row(self, wall_time_s: float, error: str, discarded: int) -> None:
-        discarded += self._discard_carry
-        self._discard_carry = 0
-        self._pending.append((wall_time_s, None, error, discarded))
-        self.error_rows += 1
 
     # ---- output --------------------------------------------------------------------------
 
-    def sent(self, wire: bytes, wall_time_s: float | None = None, diagnostics=None) -> None:
-        """Log a frame the station wrote (its exact wire bytes)."""
+    def sent(self, frame: Frame, wall_time_s: float | None = None, diagnostics=None) -> None:
+        """Log a message the station sent, as the link put it on the wire."""
         if wall_time_s is None:
             wall_time_s = self.now()
-        self.frames_tx += 1
-        self.frames_tx_wire += self.wire_format.wire_frames(wire)
-        self.bytes_tx += self.wire_format.wire_bytes(wire)
-        self._pending.append((wall_time_s, "tx", wire, diagnostics))
-
-    def sent_idle(self, count: int) -> None:
-        """Bare delimiters the station wrote to flush the board's receiver."""
-        self.bytes_tx += count
+        self.tx_by_type[frame.msg_type] += 1
+        self._pending.append((wall_time_s, "tx", frame, diagnostics))
 
     def event(self, name: str, wall_time_s: float | None = None, fields=None) -> None:
         if wall_time_s is None:
@@ -210,17 +137,13 @@ class Recorder:
         """Write the queued rows."""
         pending, self._pending = self._pending, []
         writer = self._writer
+        if writer is None:
+            return
         width = len(self.columns)
-        decode_sent = self.wire_format.decode_sent
         for wall_time_s, direction, item, extra in pending:
-            if direction == "tx":
-                frame = item = decode_sent(item)
-                self.tx_by_type[frame.msg_type] += 1
-            if writer is None:
-                continue
             row: list = [""] * width
             row[0] = wall_time_s
-            if direction is None:  # decoder error
+            if direction is None:  # a frame the link could not decode
                 row[1], row[5], row[6] = "rx", extra, item
             elif direction == "event":
                 row[1], row[6] = "event", item
@@ -247,8 +170,6 @@ class Recorder:
             writer.writerow(row)
 
     def close(self) -> None:
-        if self._discard_carry:
-            self._error_row(self.now(), "discarded", 0)
         self.flush()
         if self._stream is not None:
             self._stream.flush()
@@ -256,20 +177,9 @@ class Recorder:
     # ---- accounting ----------------------------------------------------------------------
 
     def summary(self) -> dict:
-        d = self.decoder
         seq = self.sequence
-        idle = (self.bytes_rx - self.good_frame_bytes_rx - d.bytes_discarded - d.buffered_bytes)
-        summary = {
-            "frames_rx": d.frames_ok,
-            "frames_tx": self.frames_tx,
-            "bytes_rx": self.bytes_rx,
-            "bytes_tx": self.bytes_tx,
-            # The serial counters stay in a CAN summary (as 0) so that both read alike.
-            **{name: getattr(d, name, 0)
-               for name in dict.fromkeys((*ERROR_COUNTERS, *self._error_names))},
-            "bytes_discarded": d.bytes_discarded,
-            "bytes_idle": idle,
-            "bytes_buffered": d.buffered_bytes,
+        return {
+            "frames_tx": sum(self.tx_by_type.values()),
             "error_rows": self.error_rows,
             "seq_gaps": seq.gaps,
             "frames_lost": seq.lost,
@@ -281,8 +191,6 @@ class Recorder:
             "tx_by_type": dict(sorted(self.tx_by_type.items())),
             "events": dict(sorted(self.events.items())),
         }
-        if self.wire_format.name == "can":  # bytes_idle: frames for other nodes
-            summary.update(can_frames_rx=d.can_frames, can_frames_tx=self.frames_tx_wire,
-                           foreign_frames=d.foreign_frames,
-                           duplicate_segments=d.duplicate_segments)
-        return summary
+
+
+__all__ = ["BASE_COLUMNS", "FIELD_COLUMNS", "Recorder", "log_columns"]

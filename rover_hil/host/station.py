@@ -1,24 +1,21 @@
 """The host station: handshake, then a loop driven by telemetry arrival.
 
-The station handles messages; the transport's ``wire_format`` (serial frames or CAN
-frames, `protocol.wire_format`) is the only thing that differs between the RS-232C and
-the CAN link.
+The station handles messages on a `rover_hil.link.base.MessageLink`: the same code runs
+over the RS-232C link and over CAN, only the link's frames on the wire differ.
 
-Start-up: flush stale input, send IDENTIFY_REQUEST (on a serial link preceded by one 0x00
-to flush the board's receiver) until IDENTIFY_RESPONSE comes, then CONFIGURE (telemetry rate,
+Start-up: flush stale input, wake the board's receiver and send IDENTIFY_REQUEST until
+IDENTIFY_RESPONSE comes, then CONFIGURE (telemetry rate,
 watchdog timeout) until ACK. Then the loop: each TELEMETRY becomes an `Observation`, the
 controller turns it into four duties, and a SET_DUTY goes back at once; the log rows are
 written after the command is out, while the boards work.
 
 With telemetry rate 0 (request/response, and the way a lockstep board is driven) every
 SET_DUTY is answered by one TELEMETRY with the same ``cycle``; a TELEMETRY for an older
-cycle is a late reply (logged, not acted on); the station polls for each reply for up to
-``REPLY_POLL_S`` while replies come that fast (``StationConfig.busy_wait``), and sleeps
-otherwise. With a rate > 0 the boards stream, and if several TELEMETRY frames arrive
-together only the newest drives the controller (the others are logged as
-``stale_telemetry``). If no TELEMETRY comes within the reply
-timeout the last command is sent again (``reply_timeout``); after ``give_up_s`` of
-silence the run fails.
+cycle is a late reply (logged, not acted on). With a rate > 0 the boards stream, and if
+several TELEMETRY frames arrive together only the newest drives the controller (the
+others are logged as ``stale_telemetry``). If no TELEMETRY comes within the reply timeout
+the last command is sent again (``reply_timeout``); after ``give_up_s`` of silence the run
+fails.
 
 The run ends after ``duration_s`` of *board* time (simulated time in lockstep), with a
 final SET_DUTY of zero duties (its reply is waited for, with rate 0), so that two
@@ -27,11 +24,8 @@ lockstep runs with one seed give the same log.
 
 from __future__ import annotations
 
-import math
 import time
 from dataclasses import dataclass
-
-import numpy as np
 
 from protocol import (
     DUTY_FIELDS,
@@ -43,17 +37,11 @@ from protocol import (
 from rover_hil.host.control import Controller
 from rover_hil.host.observation import observation_from
 from rover_hil.host.recorder import Recorder
-from rover_hil.transport import Transport, TransportError
-from rover_hil.transport.polling import read_soon, usable_cpus
+from rover_hil.link.base import LinkError, MessageLink
 
-READ_SIZE = 4096
 # Reads wait at most this long, always the same: changing a pyserial timeout reconfigures
 # the port (a tcsetattr per call), which would cost the control loop more than it waits.
 POLL_S = 0.02
-# With telemetry rate 0 the reply to each command is polled for (up to this long) while
-# replies keep coming within it, as from emulated boards in unpaced lockstep: sleeping and
-# being woken costs such a loop more than its own work (rover_hil.transport.polling).
-REPLY_POLL_S = 0.002
 _TIME_WRAP_S = (1 << 32) / 100_000  # TELEMETRY time_s is a u32 of 10 µs ticks
 
 
@@ -72,9 +60,6 @@ class StationConfig:
     reply_timeout_s: float = 0.5
     give_up_s: float = 5.0
     on_fault: str = "stop"  # or "reconfigure": clear the latched fault and carry on
-    # Poll for replies (see REPLY_POLL_S): None, while they come that fast and two CPUs
-    # are usable; True, always; False, never.
-    busy_wait: bool | None = None
     steering_rad: tuple[float, float, float, float] = (0.0, 0.0, 0.0, 0.0)
 
     def __post_init__(self):
@@ -92,13 +77,9 @@ class StationConfig:
 
 
 class Station:
-    def __init__(self, transport: Transport, controller: Controller, recorder: Recorder,
+    def __init__(self, link: MessageLink, controller: Controller, recorder: Recorder,
                  config: StationConfig = StationConfig(), progress=None):
-        self.transport = transport
-        self.wire_format = transport.wire_format
-        if recorder.wire_format.name != self.wire_format.name:
-            raise ValueError(f"the recorder decodes {recorder.wire_format.name} frames, the "
-                             f"transport carries {self.wire_format.name} frames")
+        self.link = link
         # progress(board_seconds_done, board_seconds_total), called about once a second.
         self.progress = progress
         self._next_progress_wall_s = 0.0
@@ -106,7 +87,6 @@ class Station:
         self.recorder = recorder
         self.config = config
         self.identity: dict | None = None
-        self.seq = 0
         self.cycle = 0
         self.control_cycles = 0
         self.telemetry_rx = 0
@@ -124,36 +104,25 @@ class Station:
         self._previous_time_s: float | None = None
         self._wall_start: float | None = None
         self._wall_end: float | None = None
-        self._last_duties = np.zeros(4)
+        self._last_duties = [0.0] * 4
         self._steering = tuple(float(s) for s in config.steering_rad)
-        self._sent_at = 0.0
-        self.reply_polls = 0  # replies waited for by polling
 
     # ---- low level -----------------------------------------------------------------------
 
-    def _write(self, wire: bytes, diagnostics=None) -> None:
-        try:
-            self.transport.write(wire)
-        except TransportError as exc:
-            raise StationError(str(exc)) from None
-        self.recorder.sent(wire, diagnostics=diagnostics)
-
     def _send(self, name: str, fields: dict, diagnostics=None) -> int:
-        seq = self.seq
-        self._write(self.wire_format.encode(name, fields, seq), diagnostics)
-        self.seq = (seq + 1) & 0xFFFF
-        return seq
-
-    def _read(self, timeout_s: float, poll_s: float = 0.0) -> list:
         try:
-            if poll_s > 0.0:
-                now = time.monotonic()
-                data = read_soon(self.transport.read, READ_SIZE, now + poll_s, now + timeout_s)
-            else:
-                data = self.transport.read(READ_SIZE, timeout_s)
-        except TransportError as exc:
+            frame = self.link.send(name, fields)
+        except LinkError as exc:
             raise StationError(str(exc)) from None
-        return self.recorder.receive(data)
+        self.recorder.sent(frame, diagnostics=diagnostics)
+        return frame.seq
+
+    def _read(self, timeout_s: float) -> list:
+        try:
+            received = self.link.poll(timeout_s)
+        except LinkError as exc:
+            raise StationError(str(exc)) from None
+        return self.recorder.received(received)
 
     def _set_duty(self, duties, diagnostics=None) -> None:
         self.cycle = (self.cycle + 1) & 0xFFFFFFFF
@@ -161,19 +130,17 @@ class Station:
         fields.update(zip(DUTY_FIELDS, duties, strict=True))
         fields.update(zip(STEER_SETPOINT_FIELDS, self._steering, strict=True))
         self._send("SET_DUTY", fields, diagnostics)
-        self._sent_at = time.monotonic()
 
     # ---- start-up ------------------------------------------------------------------------
 
     def connect(self) -> dict:
         """IDENTIFY then CONFIGURE; returns the board's identity."""
-        config, recorder, name = self.config, self.recorder, self.transport.name
+        config, recorder, link = self.config, self.recorder, self.link
         try:
-            self.transport.reset_input()
-        except TransportError as exc:
+            # A board that streams may be mid-frame: its tail is not a link error.
+            link.flush_input()
+        except LinkError as exc:
             raise StationError(str(exc)) from None
-        # A board that streams may be mid-frame: its tail is not a link error.
-        recorder.join_stream()
         self._wall_start = time.monotonic()
         deadline = self._wall_start + config.connect_timeout_s
         next_try = 0.0
@@ -182,9 +149,12 @@ class Station:
             now = time.monotonic()
             if now >= deadline:
                 recorder.flush()
-                raise StationError(self._silence_reason(name, config.connect_timeout_s))
+                raise StationError(link.silence_reason(config.connect_timeout_s))
             if now >= next_try:
-                self._write_idle()
+                try:
+                    link.wake()
+                except LinkError as exc:
+                    raise StationError(str(exc)) from None
                 self._send("IDENTIFY_REQUEST", {})
                 next_try = now + config.identify_retry_s
             for frame in self._read(min(next_try, deadline) - now):
@@ -192,40 +162,11 @@ class Station:
                     identity = dict(frame.fields)
             recorder.flush()
         if identity["protocol_version"] != PROTOCOL_VERSION:
-            raise StationError(f"the board on {name} speaks protocol version "
+            raise StationError(f"the board on {link.name} speaks protocol version "
                                f"{identity['protocol_version']}, this host {PROTOCOL_VERSION}")
         self.identity = identity
         self._configure()
         return identity
-
-    def _write_idle(self) -> None:
-        idle = self.wire_format.idle
-        if idle is None:
-            return
-        try:
-            self.transport.write(idle)
-        except TransportError as exc:
-            raise StationError(str(exc)) from None
-        self.recorder.sent_idle(len(idle))
-
-    def _silence_reason(self, name: str, waited_s: float) -> str:
-        summary = self.recorder.summary()
-        if self.wire_format.name == "can" and summary["frames_rx"] == 0:
-            node = self.wire_format.board_node
-            seen = summary["foreign_frames"] + summary["can_frames_rx"]
-            traffic = (f"{seen} frames were on the bus, none from board node {node}"
-                       if seen else "nothing was on the bus")
-            return (f"no board node {node} answered on {name} within {waited_s:g} s ({traffic}): "
-                    "is a board, or `rover-hil emulate --link can`, on that bus, at this bitrate "
-                    "and node number?")
-        if summary["bytes_rx"] == 0:
-            return (f"nothing answered on {name} within {waited_s:g} s: is a board, or "
-                    "`rover-hil emulate`, running on that port, at this baud rate?")
-        if summary["frames_rx"] == 0:
-            return (f"{summary['bytes_rx']} bytes arrived on {name} but none formed a valid frame: "
-                    "check the baud rate (--baud) and that a rover-hil board is on that port")
-        return (f"the device on {name} sends frames but did not answer IDENTIFY_REQUEST "
-                f"within {waited_s:g} s")
 
     def _configure(self) -> None:
         config, recorder = self.config, self.recorder
@@ -249,7 +190,7 @@ class Station:
                             f"watchdog {config.watchdog_timeout_s:g} s): {code}")
                 recorder.flush()
             if time.monotonic() >= deadline:
-                raise StationError(f"the board on {self.transport.name} did not acknowledge "
+                raise StationError(f"the board on {self.link.name} did not acknowledge "
                                    f"CONFIGURE within {config.connect_timeout_s:g} s")
 
     # ---- the loop ------------------------------------------------------------------------
@@ -268,10 +209,6 @@ class Station:
             raise ValueError("give a positive duration or max_cycles")
         config, recorder, controller = self.config, self.recorder, self.controller
         lockstep_replies = config.telemetry_rate_hz == 0
-        # Polled from the first reply on, while each came within the poll (auto).
-        may_poll = lockstep_replies and (config.busy_wait if config.busy_wait is not None
-                                         else usable_cpus() >= 2)
-        reply_poll_s = REPLY_POLL_S if may_poll else 0.0
         controller.reset()
         self._set_duty(self._last_duties)  # start the exchange (answered with rate 0)
         recorder.flush()
@@ -279,7 +216,7 @@ class Station:
         reply_deadline = last_progress + config.reply_timeout_s
         try:
             while True:
-                frames = self._read(POLL_S, reply_poll_s)
+                frames = self._read(POLL_S)
                 latest = None
                 for frame in frames:
                     kind = frame.msg_type
@@ -303,11 +240,6 @@ class Station:
                         reply_deadline = last_progress + config.reply_timeout_s
                         break
                 if latest is not None:
-                    if reply_poll_s:
-                        self.reply_polls += 1
-                    if may_poll and config.busy_wait is None:
-                        came_in_s = time.monotonic() - self._sent_at
-                        reply_poll_s = REPLY_POLL_S if came_in_s <= REPLY_POLL_S else 0.0
                     time_s = self._board_time(latest.fields["time_s"])
                     if self.first_time_s is None:
                         self.first_time_s = time_s
@@ -332,7 +264,7 @@ class Station:
                 elif time.monotonic() >= reply_deadline:
                     if time.monotonic() - last_progress >= config.give_up_s:
                         recorder.flush()
-                        raise StationError(f"the board on {self.transport.name} stopped answering: "
+                        raise StationError(f"the board on {self.link.name} stopped answering: "
                                            f"no telemetry for {config.give_up_s:g} s")
                     self.reply_timeouts += 1
                     recorder.event("reply_timeout", fields={"cycle": self.cycle})
@@ -346,14 +278,16 @@ class Station:
         return self.summary()
 
     def _checked(self, duties) -> list[float]:
+        """The controller's four duties, each a finite number in [−1, 1] (the wire's range;
+        the boards clamp to their own duty limit)."""
         try:
             values = [float(d) for d in duties]
         except (TypeError, ValueError):
             values = []
-        if len(values) != 4 or not all(map(math.isfinite, values)):
+        if len(values) != 4 or not all(-1.0 <= d <= 1.0 for d in values):  # also refuses NaN
             raise StationError(f"controller {self.controller.name!r} returned {duties!r}: "
-                               "four finite duties expected")
-        return [min(1.0, max(-1.0, d)) for d in values]
+                               "four finite duties in [-1, 1] expected")
+        return values
 
     def _stop(self, wait_for_reply: bool) -> None:
         """Zero duties before leaving, so the rover does not drive on until the watchdog."""
@@ -405,20 +339,20 @@ class Station:
             return
         self.reconfigurations += 1
         self.recorder.event("reconfigure")
-        self._reconfigured_seq = self.seq
+        self._reconfigured_seq = self.link.next_seq
         self._configure()
         self._set_duty(self._last_duties)
 
     # ---- results -------------------------------------------------------------------------
 
     def summary(self) -> dict:
-        summary = self.recorder.summary()
-        summary["link"] = self.wire_format.name
+        summary = {**self.link.counters(), **self.recorder.summary()}
+        summary["link"] = self.link.kind
         wall = ((self._wall_end or time.monotonic()) - self._wall_start
                 if self._wall_start is not None else 0.0)
         duration = (self.last_time_s - self.first_time_s) if self.first_time_s is not None else 0.0
         summary.update({
-            "port": self.transport.name,
+            "port": self.link.name,
             "controller": self.controller.name,
             "telemetry_rate_hz": self.config.telemetry_rate_hz,
             "board": self.identity,
@@ -429,16 +363,15 @@ class Station:
             "control_rate_hz": self.control_cycles / duration if duration > 0 else 0.0,
             "wall_cycles_per_s": self.control_cycles / wall if wall > 0 else 0.0,
             "reply_timeouts": self.reply_timeouts,
-            "reply_polls": self.reply_polls,
             "late_replies": self.late_replies,
             "stale_telemetry": self.stale_telemetry,
             "reconfigurations": self.reconfigurations,
             "stopped_by": self.stopped_by or "duration",
             "fault": self.fault,
         })
-        bus_load = getattr(self.transport, "bus_load", None)
-        if bus_load is not None:
-            summary["bus"] = bus_load(board_time_s=duration, wall_time_s=wall)
+        usage = self.link.usage(board_time_s=duration, wall_time_s=wall)
+        if usage is not None:
+            summary["bus"] = usage
         return summary
 
 

@@ -1,64 +1,45 @@
-"""`CanTransport`: any python-can bus behind the `Transport` interface.
+"""`CanLink`: the protocol's messages as CAN frames on any python-can bus.
 
-The station and the boards keep their code; what changes is the unit a read or write
-carries: CAN frames instead of bytes (`wire_format` says which, see
-`protocol.wire_format`). ``read`` returns python-can ``Message`` objects, ``write`` takes
-the (identifier, data) frames of one message.
+The one place where CAN framing happens above the protocol: `protocol.encode_can_message`
+out, `protocol.CanDecoder` in. The bus is a `BusPort` around any python-can ``BusABC``.
 
-`open_can_bus` turns the command line's ``--can-interface``, ``--can-channel``,
-``--can-bitrate``, ``--can-config`` and ``--can-option`` into a python-can bus, with
-python-can's own configuration (``CAN_INTERFACE`` / ``CAN_CHANNEL`` / ``CAN_BITRATE``, ``~/.canrc``,
-``can.ini``) filling what the command line leaves open: ``socketcan`` on ``vcan0`` or ``can0``,
-``slcan`` on a USB adapter's tty, ``socketcand``, ``pcan``, ``kvaser``, ...
+`open_can` opens the bus a `rover_hil.link.can_config.CanConfig` describes.
 
-Every frame sent and received can also go to a python-can log writer chosen by the file's
-suffix (candump ``.log``, ``.asc``, ``.blf``, ``.csv``, ``.trc``, ...), which python-can's
-``can.player`` replays and `protocol.CanDecoder` (or the DBC file) decodes.
+Every frame sent and received can also go to a python-can log writer chosen by the
+file's suffix (candump ``.log``, ``.asc``, ``.blf``, ``.csv``, ``.trc``, ...), which
+python-can's ``can.player`` replays and `protocol.CanDecoder` (or the DBC file) decodes.
 """
 
 from __future__ import annotations
 
 import contextlib
 import time
+from collections.abc import Mapping
 
 import can
 
-from protocol.can import DEFAULT_BITRATE, DEFAULT_BOARD_NODE, FRAME_BITS, FRAME_BITS_WORST, HOST
-from protocol.wire_format import CanFormat
+from protocol import Frame
+from protocol.can import (
+    BOARD,
+    DEFAULT_BITRATE,
+    DEFAULT_BOARD_NODE,
+    FRAME_BITS,
+    FRAME_BITS_WORST,
+    HOST,
+    SIDES,
+    CanDecoder,
+    encode_can_message,
+)
 
-from .base import Transport, TransportError, TransportTimeout
+from .base import LinkError, LinkTimeout, MessageLink, Port, Received
+from .can_config import CanConfig
+from .pacing import BusPacer
+from .serial import ERROR_COUNTERS as SERIAL_ERRORS
 
 SEND_TIMEOUT_S = 0.5
-
-
-def resolve_can_config(interface: str | None = None, channel: str | None = None,
-                       bitrate: int | None = None, config_file: str | None = None,
-                       options: dict | None = None) -> dict:
-    """The python-can bus configuration: explicit values first, then python-can's own
-    sources (environment, config files); raises `TransportError` if no interface is named."""
-    given = dict(options or {})
-    for key, value in (("interface", interface), ("channel", channel), ("bitrate", bitrate)):
-        if value is not None:
-            given[key] = value
-    missing = TransportError("no CAN interface given: use --can-interface (socketcan, slcan, "
-                             "socketcand, pcan, kvaser, ...) or set CAN_INTERFACE")
-    try:
-        config = dict(can.util.load_config(path=config_file, config=given))
-    except can.CanInterfaceNotImplementedError as exc:
-        if '"None"' in str(exc):  # nothing named it: not the command line, nor python-can's config
-            raise missing from None
-        known = ", ".join(sorted(can.VALID_INTERFACES))
-        raise TransportError(f"unknown CAN interface {given.get('interface')!r} (python-can knows "
-                             f"{known})") from None
-    except ValueError as exc:
-        raise TransportError(f"CAN configuration: {exc}") from None
-    if not config.get("interface"):
-        raise missing
-    if config.get("channel") in (None, ""):
-        raise TransportError(f"no CAN channel given for interface {config['interface']!r}: "
-                             "use --can-channel (vcan0, can0, /dev/ttyACM0, ...) or set CAN_CHANNEL")
-    config.setdefault("bitrate", DEFAULT_BITRATE)
-    return config
+READ_FRAMES = 256
+# The decoder's counters that are errors (one error row each in a host's log).
+ERROR_COUNTERS = ("length_errors", "incomplete_messages", "stray_segments")
 
 
 def open_can_bus(config: dict) -> can.BusABC:
@@ -67,7 +48,7 @@ def open_can_bus(config: dict) -> can.BusABC:
     try:
         return can.Bus(ignore_config=True, **config)
     except can.CanInterfaceNotImplementedError as exc:
-        raise TransportError(f"CAN interface {config['interface']!r} is not available here: {exc}") from None
+        raise LinkError(f"CAN interface {config['interface']!r} is not available here: {exc}") from None
     except (can.CanError, OSError, ValueError, TypeError) as exc:
         text = str(exc).strip() or type(exc).__name__
         if "Address family not supported" in text:
@@ -76,24 +57,19 @@ def open_can_bus(config: dict) -> can.BusABC:
         elif "No such device" in text or "ENODEV" in text:
             text = f"no CAN device {config['channel']!r} (for a virtual bus: sudo ip link add " \
                    f"dev {config['channel']} type vcan && sudo ip link set up {config['channel']})"
-        raise TransportError(f"cannot open CAN {name}: {text}") from None
+        raise LinkError(f"cannot open CAN {name}: {text}") from None
 
 
-class CanTransport(Transport):
-    """A python-can bus carrying the protocol's CAN frames for one side ("host" or "board").
+class BusPort(Port):
+    """A python-can bus as a `Port` of CAN frames: ``read`` returns python-can ``Message``
+    objects, ``write`` takes the (identifier, data) frames of one message. Takes ownership
+    of ``bus`` (shut down on `close`); ``log_path`` logs every frame both ways."""
 
-    Takes ownership of ``bus`` (shut down on `close`). ``bitrate`` is the bus's configured
-    rate, used for the bus-load figures only.
-    """
-
-    def __init__(self, bus: can.BusABC, *, side: str = HOST, board_node: int = DEFAULT_BOARD_NODE,
-                 bitrate: int = DEFAULT_BITRATE, name: str | None = None,
-                 channel: str | None = None, log_path=None):
+    def __init__(self, bus: can.BusABC, *, name: str | None = None, channel: str | None = None,
+                 log_path=None):
         self.bus = bus
         # Log lines name the channel; candump's format needs one without spaces.
         self.channel = str(channel or getattr(bus, "channel", None) or "can0")
-        self.wire_format = CanFormat(side, board_node)
-        self.bitrate = int(bitrate)
         self.name = name or bus.channel_info
         self.frames_rx = self.frames_tx = 0
         self.bits_rx = self.bits_tx = 0  # nominal: no stuffing
@@ -104,36 +80,23 @@ class CanTransport(Transport):
             try:
                 self._logger = can.Logger(str(log_path))
             except (OSError, ValueError) as exc:
-                raise TransportError(f"cannot write the CAN log {log_path}: {exc}") from None
-
-    @classmethod
-    def open(cls, config: dict, *, side: str = HOST, board_node: int = DEFAULT_BOARD_NODE,
-             log_path=None) -> CanTransport:
-        bus = open_can_bus(config)
-        try:
-            return cls(bus, side=side, board_node=board_node, bitrate=config["bitrate"],
-                       name=f"{config['interface']}:{config['channel']}",
-                       channel=config["channel"], log_path=log_path)
-        except BaseException:
-            bus.shutdown()
-            raise
+                raise LinkError(f"cannot write the CAN log {log_path}: {exc}") from None
 
     def fileno(self) -> int:
         return self.bus.fileno()
 
-    def read(self, max_bytes: int, timeout_s: float) -> list:
-        """Received frames: waits up to ``timeout_s`` for the first, then takes what is
-        already there, at most ``max_bytes`` frames."""
+    def read(self, max_units: int, timeout_s: float) -> list:
+        """Waits up to ``timeout_s`` for the first frame, then takes what is already there."""
         bus = self.bus
         try:
             message = bus.recv(max(timeout_s, 0.0))
             if message is None:
                 return []
             frames = [message]
-            while len(frames) < max_bytes and (message := bus.recv(0.0)) is not None:
+            while len(frames) < max_units and (message := bus.recv(0.0)) is not None:
                 frames.append(message)
         except (can.CanError, OSError) as exc:
-            raise TransportError(f"CAN {self.name}: {exc}") from None
+            raise LinkError(f"CAN {self.name}: {exc}") from None
         for message in frames:
             self.frames_rx += 1
             dlc = min(len(message.data), 8)
@@ -149,32 +112,184 @@ class CanTransport(Transport):
                 self._logger.on_message_received(message)
         return frames
 
-    def write(self, frames) -> None:
-        """Send the (identifier, data) frames of one message, in order."""
+    def write(self, units) -> None:
         bus, logger = self.bus, self._logger
-        for can_id, data in frames:
+        for can_id, data in units:
             message = can.Message(arbitration_id=can_id, data=data, is_extended_id=False,
                                   is_rx=False, channel=self.channel, timestamp=time.time())
             try:
                 bus.send(message, timeout=SEND_TIMEOUT_S)
             except can.CanOperationError as exc:
                 self.send_failures += 1
-                raise TransportTimeout(f"CAN {self.name}: cannot send ({exc}): is the bus "
-                                       "connected, terminated and at the right bitrate?") from None
+                raise LinkTimeout(f"CAN {self.name}: cannot send ({exc}): is the bus "
+                                  "connected, terminated and at the right bitrate?") from None
             except (can.CanError, OSError) as exc:
-                raise TransportError(f"CAN {self.name}: {exc}") from None
+                raise LinkError(f"CAN {self.name}: {exc}") from None
             self.frames_tx += 1
             self.bits_tx += FRAME_BITS[len(data)]
             self.bits_tx_worst += FRAME_BITS_WORST[len(data)]
             if logger is not None:
                 logger.on_message_received(message)
 
-    def bus_load(self, *, board_time_s: float, wall_time_s: float) -> dict:
+    def close(self) -> None:
+        if self._logger is not None:
+            with contextlib.suppress(Exception):
+                self._logger.stop()
+            self._logger = None
+        if self.bus is not None:
+            with contextlib.suppress(Exception):
+                self.bus.shutdown()
+            self.bus = None
+
+
+def decoder_counters(decoder: CanDecoder, bytes_rx: int, good_bytes_rx: int) -> dict:
+    """The counts of a CAN receiver, under the names a serial one uses where they match;
+    the serial decoder's error counters are 0, so that both read alike. ``bytes_idle`` is
+    the data of frames for other nodes."""
+    return {
+        "frames_rx": decoder.frames_ok,
+        "bytes_rx": bytes_rx,
+        **dict.fromkeys(SERIAL_ERRORS, 0),
+        **{name: getattr(decoder, name) for name in ERROR_COUNTERS},
+        "joined_mid_frame": 0,
+        "bytes_discarded": decoder.bytes_discarded,
+        "bytes_idle": bytes_rx - good_bytes_rx - decoder.bytes_discarded - decoder.buffered_bytes,
+        "bytes_buffered": decoder.buffered_bytes,
+        "can_frames_rx": decoder.can_frames,
+        "foreign_frames": decoder.foreign_frames,
+        "duplicate_segments": decoder.duplicate_segments,
+    }
+
+
+class CanLink(MessageLink):
+    """Messages as CAN frames over ``port`` (a `BusPort`, or a fault injector around one),
+    for one ``side`` ("host" or "board") of board node ``node``. ``bitrate`` is the bus's,
+    for its load figures and, with ``paced``, for `BusPacer`. ``drop_on_timeout`` counts a
+    send nobody acknowledges as lost (the boards) instead of raising `LinkTimeout`."""
+
+    kind = "can"
+
+    def __init__(self, port: Port, *, side: str = HOST, node: int = DEFAULT_BOARD_NODE,
+                 bitrate: int = DEFAULT_BITRATE, paced: bool = False,
+                 drop_on_timeout: bool = False, clock=time.monotonic):
+        if side not in SIDES:
+            raise ValueError(f"side must be one of {SIDES}")
+        self.port = port
+        self.name = port.name
+        self.side = side
+        self.node = node
+        self.bitrate = int(bitrate)
+        self.decoder = CanDecoder(side, node)
+        self.pacer = BusPacer(self.bitrate) if paced else None
+        self.drop_on_timeout = drop_on_timeout
+        self._clock = clock
+        self._seq = 0
+        self.frames_tx = 0
+        self.can_frames_tx = 0
+        self.bytes_tx = 0
+        self.bytes_rx = 0
+        self.good_bytes_rx = 0
+        self.write_drops = 0
+
+    @property
+    def next_seq(self) -> int:
+        return self._seq
+
+    def send(self, name: str, fields: Mapping[str, float | int], *,
+             at: float | None = None) -> Frame:
+        frame, frames = encode_can_message(name, fields, self._seq, self.side, self.node)
+        self._seq = (self._seq + 1) & 0xFFFF
+        self.frames_tx += 1
+        self.can_frames_tx += len(frames)
+        self.bytes_tx += len(frame.raw)
+        if self.pacer is not None:
+            self.pacer.push_tx(frames, self._clock() if at is None else at)
+        else:
+            self._write(frames)
+        return frame
+
+    def _write(self, frames) -> None:
+        try:
+            self.port.write(frames)
+        except LinkTimeout:
+            if not self.drop_on_timeout:
+                raise
+            self.write_drops += 1
+
+    def poll(self, timeout_s: float) -> list[Received]:
+        clock, pacer = self._clock, self.pacer
+        if pacer is None:
+            frames = self.port.read(READ_FRAMES, timeout_s)
+            now = clock()
+            out = []
+            for message in frames:
+                item = self._receive(message)
+                if item is not None:
+                    out.append((now, item))
+            return out
+        now = clock()
+        deadline = now + timeout_s
+        while True:
+            due = pacer.due_tx(now)
+            if due:
+                self._write(due)
+            arrived = pacer.due_rx(now)
+            if arrived:
+                return arrived
+            if now >= deadline:
+                return []
+            wait = max(min(deadline, pacer.next_deadline()) - now, 0.0)
+            if not pacer.has_room:  # back-pressure
+                time.sleep(wait)
+                now = clock()
+                continue
+            frames = self.port.read(READ_FRAMES, wait)
+            now = clock()
+            for message in frames:
+                when = pacer.occupy_rx(len(message.data), now)
+                item = self._receive(message)
+                if item is not None:
+                    pacer.push_rx(when, item)
+
+    def _receive(self, message):
+        self.bytes_rx += len(message.data)
+        item = self.decoder.receive(message)
+        if type(item) is Frame:
+            self.good_bytes_rx += len(item.raw)
+        return item
+
+    def flush_input(self) -> None:
+        self.port.reset_input()
+        self.decoder.join_stream()
+
+    def counters(self) -> dict:
+        counts = decoder_counters(self.decoder, self.bytes_rx, self.good_bytes_rx)
+        counts.update(frames_tx=self.frames_tx, bytes_tx=self.bytes_tx,
+                      can_frames_tx=self.can_frames_tx)
+        if self.drop_on_timeout:
+            counts["write_drops"] = self.write_drops
+        if self.pacer is not None:
+            counts["tx_frames_dropped"] = self.pacer.frames_dropped
+        return counts
+
+    def silence_reason(self, waited_s: float) -> str:
+        if self.decoder.frames_ok == 0:
+            seen = self.decoder.foreign_frames + self.decoder.can_frames
+            traffic = (f"{seen} frames were on the bus, none from board node {self.node}"
+                       if seen else "nothing was on the bus")
+            return (f"no board node {self.node} answered on {self.name} within {waited_s:g} s "
+                    f"({traffic}): is a board, or `rover-hil emulate --link can`, on that bus, "
+                    "at this bitrate and node number?")
+        return (f"the device on {self.name} sends frames but did not answer IDENTIFY_REQUEST "
+                f"within {waited_s:g} s")
+
+    def usage(self, *, board_time_s: float, wall_time_s: float) -> dict | None:
         """Frames per second and the share of the bitrate they take, per second of board
         time (what a real bus at this control rate carries) and per wall second."""
-        frames = self.frames_rx + self.frames_tx
-        bits = self.bits_rx + self.bits_tx
-        worst = self.bits_rx_worst + self.bits_tx_worst
+        port = self.port
+        frames = port.frames_rx + port.frames_tx
+        bits = port.bits_rx + port.bits_tx
+        worst = port.bits_rx_worst + port.bits_tx_worst
 
         def rate(count: int, seconds: float) -> float:
             return count / seconds if seconds > 0 else 0.0
@@ -187,15 +302,26 @@ class CanTransport(Transport):
             "load_percent_worst_stuffing": 100 * rate(worst, board_time_s) / self.bitrate,
             "wall_frames_per_s": rate(frames, wall_time_s),
             "wall_load_percent": 100 * rate(bits, wall_time_s) / self.bitrate,
-            "send_failures": self.send_failures,
+            "send_failures": port.send_failures,
         }
 
     def close(self) -> None:
-        if self._logger is not None:
-            with contextlib.suppress(Exception):
-                self._logger.stop()
-            self._logger = None
-        if self.bus is not None:
-            with contextlib.suppress(Exception):
-                self.bus.shutdown()
-            self.bus = None
+        self.port.close()
+
+
+def open_can(config: CanConfig, side: str = HOST, **kwargs) -> CanLink:
+    """A link on the bus ``config`` describes (resolved with python-can's configuration);
+    `LinkError` with one sentence if it cannot open."""
+    resolved = config.resolve()
+    bus = open_can_bus(resolved)
+    try:
+        port = BusPort(bus, name=f"{resolved['interface']}:{resolved['channel']}",
+                       channel=resolved["channel"], log_path=config.log)
+    except BaseException:
+        bus.shutdown()
+        raise
+    return CanLink(port, side=side, node=config.node, bitrate=resolved["bitrate"], **kwargs)
+
+
+__all__ = ["BOARD", "ERROR_COUNTERS", "HOST", "BusPort", "CanConfig", "CanLink",
+           "decoder_counters", "open_can", "open_can_bus"]

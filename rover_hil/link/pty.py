@@ -1,9 +1,9 @@
-"""`PtyTransport`: the master end of a new pseudo-terminal.
+"""`PtyPort`: the master end of a new pseudo-terminal, as a byte `Port`.
 
 The other end, ``slave_path`` (``/dev/pts/N``), is a serial port to every other program:
 the host station opens it with pyserial exactly as it would open ``/dev/ttyUSB0``. Two
 things a pty does differently from a UART are handled here: it has no baud rate (the
-boards pace their bytes themselves, see ``firmware_sim.pacing``), and when the last
+boards' link paces their bytes itself, see `rover_hil.link.pacing`), and when the last
 program on the slave side closes it, the master reads a hang-up. This end therefore
 keeps the slave open itself, so hosts can come and go; a write nobody reads is dropped
 (counted), as the bytes of a UART whose cable is unplugged are.
@@ -18,7 +18,7 @@ import select
 import termios
 import tty
 
-from .base import Transport, TransportError
+from .base import LinkError, Port
 
 _SPEEDS = {getattr(termios, f"B{rate}"): rate for rate in (
     50, 75, 110, 134, 150, 200, 300, 600, 1200, 1800, 2400, 4800, 9600, 19200, 38400, 57600,
@@ -27,12 +27,12 @@ _SPEEDS = {getattr(termios, f"B{rate}"): rate for rate in (
 _SPEED_CODES = {rate: code for code, rate in _SPEEDS.items()}
 
 
-class PtyTransport(Transport):
+class PtyPort(Port):
     def __init__(self, baudrate: int = 115_200):
         try:
             self._master, self._slave = os.openpty()
         except OSError as exc:
-            raise TransportError(f"cannot create a pseudo-terminal: {exc.strerror}") from None
+            raise LinkError(f"cannot create a pseudo-terminal: {exc.strerror}") from None
         # Raw: no echo (the boards would read their own telemetry back), no line editing.
         tty.setraw(self._slave)
         code = _SPEED_CODES.get(baudrate)
@@ -66,7 +66,7 @@ class PtyTransport(Transport):
         except OSError as exc:
             if exc.errno == errno.EIO:  # no slave side open: nothing can arrive
                 return b""
-            raise TransportError(f"pty {self.slave_path}: {exc.strerror}") from None
+            raise LinkError(f"pty {self.slave_path}: {exc.strerror}") from None
 
     def write(self, data: bytes) -> None:
         """Send what the pty takes now; the rest is dropped and counted, never queued."""
@@ -76,7 +76,7 @@ class PtyTransport(Transport):
             written = 0
         except OSError as exc:
             if exc.errno != errno.EIO:
-                raise TransportError(f"pty {self.slave_path}: {exc.strerror}") from None
+                raise LinkError(f"pty {self.slave_path}: {exc.strerror}") from None
             written = 0
         self.dropped_bytes += len(data) - written
 

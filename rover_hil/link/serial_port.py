@@ -1,4 +1,4 @@
-"""`SerialTransport`: any pyserial port or URL handler behind the `Transport` interface.
+"""`SerialPort`: any pyserial port or URL handler as a byte `Port`.
 
 ``serial.serial_for_url`` already opens device paths (``/dev/ttyUSB0``, ``/dev/pts/N``)
 and URLs (``socket://host:port``, ``rfc2217://host:port``, ``spy://PORT``, ``loop://``),
@@ -15,7 +15,7 @@ import select
 
 import serial
 
-from .base import Transport, TransportError, TransportTimeout
+from .base import LinkError, LinkTimeout, Port
 
 DEFAULT_WRITE_TIMEOUT_S = 2.0
 
@@ -24,28 +24,28 @@ def is_url(port: str) -> bool:
     return "://" in port
 
 
-def _open_error(port: str, exc: Exception) -> TransportError:
+def _open_error(port: str, exc: Exception) -> LinkError:
     code = getattr(exc, "errno", None)
     text = str(exc)
     if code == errno.ENOENT or "No such file or directory" in text:
-        return TransportError(f"no such port: {port}")
+        return LinkError(f"no such port: {port}")
     if code in (errno.EAGAIN, errno.EWOULDBLOCK) or "exclusively lock" in text:
-        return TransportError(f"port {port} is busy: another program has it open")
+        return LinkError(f"port {port} is busy: another program has it open")
     if code == errno.EBUSY:
-        return TransportError(f"port {port} is busy: the device is in use")
+        return LinkError(f"port {port} is busy: the device is in use")
     if code == errno.EACCES or "Permission denied" in text:
-        return TransportError(f"permission denied opening {port} (is your user in the dialout group?)")
+        return LinkError(f"permission denied opening {port} (is your user in the dialout group?)")
     if "Inappropriate ioctl" in text or code == errno.ENOTTY:
-        return TransportError(f"{port} is not a serial port")
+        return LinkError(f"{port} is not a serial port")
     if "refused" in text.lower():
-        return TransportError(f"could not connect to {port}: connection refused")
+        return LinkError(f"could not connect to {port}: connection refused")
     if "protocol" in text and "not known" in text:
-        return TransportError(f"{port}: unknown URL scheme (use a device path or socket://, "
+        return LinkError(f"{port}: unknown URL scheme (use a device path or socket://, "
                               "rfc2217://, spy://, loop://)")
-    return TransportError(f"could not open {port}: {text}")
+    return LinkError(f"could not open {port}: {text}")
 
 
-class SerialTransport(Transport):
+class SerialPort(Port):
     """A pyserial port. Device paths are opened exclusively, so a second program fails
     with "busy" instead of silently sharing the bytes."""
 
@@ -62,7 +62,7 @@ class SerialTransport(Transport):
         except ValueError as exc:  # bad baud rate or unknown URL scheme
             text = str(exc)
             if "baud" in text.lower():
-                raise TransportError(f"{port}: baud rate {baudrate} is not supported") from None
+                raise LinkError(f"{port}: baud rate {baudrate} is not supported") from None
             raise _open_error(port, exc) from None
         except (serial.SerialException, OSError) as exc:
             raise _open_error(port, exc) from None
@@ -121,14 +121,14 @@ class SerialTransport(Transport):
             raise self._gone()
         return data
 
-    def _gone(self) -> TransportError:
-        return TransportError(f"{self.name} went away: the device was disconnected or the "
+    def _gone(self) -> LinkError:
+        return LinkError(f"{self.name} went away: the device was disconnected or the "
                               "program serving it stopped")
 
-    def _lost(self, exc: Exception) -> TransportError:
+    def _lost(self, exc: Exception) -> LinkError:
         if "returned no data" in str(exc) or getattr(exc, "errno", None) == errno.EIO:
             return self._gone()
-        return TransportError(f"lost {self.name}: {exc}")
+        return LinkError(f"lost {self.name}: {exc}")
 
     def write(self, data: bytes) -> None:
         if self._fd is not None:
@@ -144,7 +144,7 @@ class SerialTransport(Transport):
         try:
             self._port.write(data)
         except serial.SerialTimeoutException:
-            raise TransportTimeout(f"writing to {self.name} timed out: nothing is reading "
+            raise LinkTimeout(f"writing to {self.name} timed out: nothing is reading "
                                    "the other end") from None
         except (serial.SerialException, OSError) as exc:
             raise self._lost(exc) from None
@@ -153,7 +153,7 @@ class SerialTransport(Transport):
         try:
             self._port.reset_input_buffer()
         except (serial.SerialException, OSError) as exc:
-            raise TransportError(f"lost {self.name}: {exc}") from None
+            raise LinkError(f"lost {self.name}: {exc}") from None
 
     def close(self) -> None:
         # Closing a port whose device vanished: nothing is left to release.

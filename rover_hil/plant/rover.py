@@ -242,8 +242,8 @@ def _rover_step(state, duty, steer_cmd, dt, p, tx, tzl, tzr, codes, nodes, weigh
             hs = res[3]
             sinkage_slip += weight * abs(s)
         dp_v += weight_slope * (forward_dp - backward_dp)
-        # Motor: duty·V against back-EMF, current-limited, through the gear.
-        volts = min(1.0, max(-1.0, duty[i])) * volts_supply
+        # Motor: duty·V against back-EMF (duty in [−1, 1]), current-limited, through the gear.
+        volts = duty[i] * volts_supply
         current = (volts - ke * gear * omega) / resistance
         limited = abs(current) > i_max
         if limited:
@@ -373,10 +373,15 @@ class Rover:
         # Settle the suspension (and the rigid chassis's pose) before the first step.
         self.step(np.zeros(4), dt_s=0.0)
 
-    def step(self, duty, steering_rad=None, dt_s: float | None = None) -> None:
+    def _set_inputs(self, duty, steering_rad) -> None:
         self._duty[:] = duty
+        if not all(-1.0 <= d <= 1.0 for d in self._duty.tolist()):  # also refuses NaN
+            raise ValueError(f"duty {self._duty.tolist()} outside [-1, 1]")
         if steering_rad is not None:
             self._steer[:] = steering_rad
+
+    def step(self, duty, steering_rad=None, dt_s: float | None = None) -> None:
+        self._set_inputs(duty, steering_rad)
         _rover_step(self.state, self._duty, self._steer, self.dt_s if dt_s is None else dt_s,
                     self._p, *self._terrain, self._codes, GL_NODES, GL_WEIGHTS,
                     GL_STATIC_NODES, GL_STATIC_WEIGHTS, self._table, self._out)
@@ -386,9 +391,8 @@ class Rover:
         self.advance(int(round(duration_s / self.dt_s)), duty, steering_rad)
 
     def advance(self, n_steps: int, duty, steering_rad=None) -> None:
-        self._duty[:] = duty
-        if steering_rad is not None:
-            self._steer[:] = steering_rad
+        """``n_steps`` steps holding the duties (each in [−1, 1]) and steering set-points."""
+        self._set_inputs(duty, steering_rad)
         _rover_run(n_steps, self.state, self._duty, self._steer, self.dt_s, self._p,
                    *self._terrain, self._codes, GL_NODES, GL_WEIGHTS, GL_STATIC_NODES,
                    GL_STATIC_WEIGHTS, self._table, self._out)
@@ -412,15 +416,38 @@ class Rover:
             steering_rad=s[_S_STEER:_S_STEER + 4].copy(),
         )
 
+    def attitude(self) -> tuple[float, float]:
+        """Pitch and roll after the last step, rad."""
+        return float(self._out[1]), float(self._out[2])
+
     def sensed(self) -> RoverSensed:
         s, o = self.state.tolist(), self._out.tolist()
         return RoverSensed(s[_S_T], s[_S_V], o[0], o[1], o[2], s[_S_OMEGA:_S_OMEGA + 4],
                            s[_S_ANGLE:_S_ANGLE + 4], s[_S_STEER:_S_STEER + 4],
                            o[_O_CURRENT:_O_CURRENT + 4])
 
+    def place(self, *, x_m: float | None = None, velocity_m_s: float | None = None,
+              omega_rad_s=None, sinkage_kinetic_m=None, accel_m_s2: float = 0.0) -> RoverTruth:
+        """Put the rover in a motion state (what is not given stays) and evaluate every force
+        there without advancing: the loads with the body accelerating at ``accel_m_s2``
+        (quasi-static), the wheel–soil forces as the step computes them. Returns the truth."""
+        if x_m is not None:
+            self.state[_S_X] = x_m
+        if velocity_m_s is not None:
+            self.state[_S_V] = velocity_m_s
+        if omega_rad_s is not None:
+            self.state[_S_OMEGA:_S_OMEGA + 4] = omega_rad_s
+        if sinkage_kinetic_m is not None:
+            self.state[_S_HK:_S_HK + 4] = sinkage_kinetic_m
+        self._out[0] = accel_m_s2
+        self.step(self._duty, dt_s=0.0)
+        return self.truth()
+
     def static_loads(self, x_m: float, accel_m_s2: float = 0.0) -> np.ndarray:
         """Wheel loads with the rover placed at ``x_m`` (quasi-static), N."""
-        self.state[_S_X] = x_m
-        self._out[0] = accel_m_s2
-        self.step(np.zeros(4), dt_s=0.0)
-        return self._out[3 + 4: 3 + 8].copy()
+        return self.place(x_m=x_m, accel_m_s2=accel_m_s2).load_N
+
+    def snapshot(self) -> np.ndarray:
+        """The whole state and the last step's outputs, as one array: two rovers that
+        agree here agree in every bit of what they will do and report."""
+        return np.concatenate((self.state, self._out))

@@ -1,13 +1,19 @@
-"""Terrain as two height profiles, one under each wheel track.
+"""Terrain as two height profiles, one under each wheel track, and the specs that name one.
 
 Every terrain — flat, a constant slope, a smooth hump under one side, a user's
 piecewise profile — is stored the same way: heights sampled against x for the left and
 the right track, linearly interpolated and held level beyond the ends. One
 representation keeps the rover's compiled step free of Python callbacks.
+
+A terrain spec is a plain dict, ``{"kind": "slope", "angle_deg": 4.3, "start_x_m": 1.1}``:
+what a scenario's ``[terrain]`` table holds, what the boards hand the plant process (as
+JSON), and what `terrain_from_spec` builds. `parse_terrain` reads the short forms of a
+command line (``flat``, ``slope:ANGLE_DEG[:START_X_M]``, ``hump[:HEIGHT_M[:SIDE]]``).
 """
 
 from __future__ import annotations
 
+import inspect
 import math
 from dataclasses import dataclass
 
@@ -39,13 +45,6 @@ class Terrain:
     def height_m(self, x_m, side: str = "left"):
         z = self.left_z_m if side == "left" else self.right_z_m
         return np.interp(x_m, self.x_m, z)
-
-    def slope_rad(self, x_m, side: str = "left"):
-        z = self.left_z_m if side == "left" else self.right_z_m
-        gradient = np.diff(z) / np.diff(self.x_m)
-        index = np.clip(np.searchsorted(self.x_m, x_m, side="right") - 1, 0, gradient.size - 1)
-        inside = (np.asarray(x_m) >= self.x_m[0]) & (np.asarray(x_m) <= self.x_m[-1])
-        return np.where(inside, np.arctan(gradient[index]), 0.0)
 
     def arrays(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         return (np.ascontiguousarray(self.x_m, dtype=float),
@@ -94,26 +93,68 @@ def piecewise(points_x_m, left_z_m, right_z_m=None, name: str = "piecewise") -> 
     return Terrain(name, x, left, right)
 
 
-TERRAINS = {
-    "flat": flat,
-    "slope": slope,
-    "hump": hump,
-}
+def _piecewise_spec(x_m, z_m=None, left_z_m=None, right_z_m=None) -> Terrain:
+    if z_m is not None and (left_z_m is not None or right_z_m is not None):
+        raise ValueError("give z_m for both tracks, or left_z_m and right_z_m")
+    left = z_m if z_m is not None else left_z_m
+    if left is None:
+        raise ValueError("piecewise terrain needs z_m (or left_z_m and right_z_m)")
+    return piecewise(x_m, left, right_z_m, name="piecewise")
 
 
-def terrain_by_name(text: str) -> Terrain:
-    """``flat``, ``slope:ANGLE_DEG[:START_X_M]``, ``hump[:HEIGHT_M[:SIDE]]``."""
+KINDS = {"flat": flat, "slope": slope, "hump": hump, "piecewise": _piecewise_spec}
+
+
+def terrain_from_spec(spec: dict) -> Terrain:
+    """The terrain a spec describes; `TerrainError` names what is wrong with it."""
+    if not isinstance(spec, dict) or "kind" not in spec:
+        raise TerrainError(f"terrain needs a kind ({', '.join(KINDS)})")
+    values = dict(spec)
+    kind = values.pop("kind")
+    if kind not in KINDS:
+        raise TerrainError(f"unknown terrain kind {kind!r}; use one of {', '.join(KINDS)}")
+    allowed = set(inspect.signature(KINDS[kind]).parameters)
+    extra = sorted(set(values) - allowed)
+    if extra:
+        raise TerrainError(f"terrain kind {kind!r} takes {', '.join(sorted(allowed))}; "
+                           f"not {', '.join(extra)}")
+    try:
+        return KINDS[kind](**values)
+    except TerrainError:
+        raise
+    except (TypeError, ValueError) as exc:
+        raise TerrainError(f"terrain: {exc}") from None
+
+
+def parse_terrain(text: str) -> dict:
+    """The spec of ``flat``, ``slope:ANGLE_DEG[:START_X_M]``, ``hump[:HEIGHT_M[:SIDE]]``."""
     name, *args = text.split(":")
     try:
         if name == "flat" and not args:
-            return flat()
+            return {"kind": "flat"}
         if name == "slope" and 1 <= len(args) <= 2:
-            return slope(*(float(a) for a in args))
+            spec = {"kind": "slope", "angle_deg": float(args[0])}
+            if len(args) > 1:
+                spec["start_x_m"] = float(args[1])
+            return spec
         if name == "hump" and len(args) <= 2:
-            height = float(args[0]) if args else 0.2
-            return hump(height_m=height, side=args[1] if len(args) > 1 else "left")
+            spec = {"kind": "hump"}
+            if args:
+                spec["height_m"] = float(args[0])
+            if len(args) > 1:
+                spec["side"] = args[1]
+            return spec
     except ValueError as exc:
         raise TerrainError(f"terrain {text!r}: {exc}") from None
     raise TerrainError(
         f"unknown terrain {text!r}: use flat, slope:ANGLE_DEG[:START_X_M] or hump[:HEIGHT_M[:SIDE]]"
     )
+
+
+def terrain_by_name(text: str) -> Terrain:
+    """The terrain of a command line's short form (`parse_terrain`)."""
+    spec = parse_terrain(text)
+    try:
+        return terrain_from_spec(spec)
+    except TerrainError as exc:
+        raise TerrainError(f"terrain {text!r}: {exc}") from None

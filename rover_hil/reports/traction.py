@@ -11,9 +11,9 @@ from pathlib import Path
 
 import numpy as np
 
+from rover_hil.units import WHEELS
 from rover_hil.wheel.motor import MotorParameters
 
-WHEELS = ("fl", "fr", "rl", "rr")
 SPIN_SLIP = 0.9  # above this a wheel is spinning: it turns, the rover hardly moves
 
 

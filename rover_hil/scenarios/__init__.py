@@ -41,14 +41,13 @@ class ScenarioError(ValueError):
 @dataclass(frozen=True)
 class Scenario:
     name: str
-    terrain: terrains.Terrain
+    terrain: dict  # a terrain spec (rover_hil.plant.terrain)
     duration_s: float
     description: str = ""
     seed: int = 1
     speed: dict = field(default_factory=dict)
     slip: dict = field(default_factory=dict)
     source: str = ""
-    terrain_spec: dict = field(default_factory=dict)
     # How another process names this scenario: the built-in name or an absolute path.
     source_arg: str = ""
 
@@ -95,21 +94,20 @@ def scenario_from_toml(text: str, where: str) -> Scenario:
     return Scenario(
         name=str(data.get("name", Path(where).stem)),
         description=str(data.get("description", "")),
-        terrain=terrain_from_spec(spec, where),
+        terrain=_checked_terrain(spec, where),
         duration_s=float(duration),
         seed=seed,
         speed=dict(data.get("speed", {})),
         slip=dict(data.get("slip", {})),
         source=where,
-        terrain_spec=dict(spec),
     )
 
 
-def resolve_terrain(text: str) -> terrains.Terrain:
-    """A terrain given on a command line: ``flat``, ``slope:…``, ``hump:…``, or the name or
-    TOML file of a scenario, whose terrain it is. Raises ``TerrainError``."""
+def resolve_terrain(text: str) -> dict:
+    """The terrain spec of a command line's ``--terrain``: ``flat``, ``slope:…``, ``hump:…``,
+    or the name or TOML file of a scenario, whose terrain it is. Raises ``TerrainError``."""
     try:
-        return terrains.terrain_by_name(text)
+        return terrains.parse_terrain(text)
     except terrains.TerrainError as terrain_error:
         if text in builtin_names() or text.endswith(".toml"):
             try:
@@ -121,39 +119,18 @@ def resolve_terrain(text: str) -> terrains.Terrain:
         ) from None
 
 
-def terrain_from_spec(spec: dict, where: str = "terrain") -> terrains.Terrain:
+def _checked_terrain(spec, where: str) -> dict:
     if not isinstance(spec, dict) or "kind" not in spec:
-        raise ScenarioError(f"{where}: [terrain] needs a kind (flat, slope, hump, piecewise)")
-    spec = dict(spec)
-    kind = spec.pop("kind")
-    builders = {"flat": terrains.flat, "slope": terrains.slope, "hump": terrains.hump,
-                "piecewise": _piecewise}
-    if kind not in builders:
-        raise ScenarioError(f"{where}: unknown terrain kind {kind!r}; "
-                            f"use one of {', '.join(builders)}")
-    allowed = set(inspect.signature(builders[kind]).parameters)
-    extra = sorted(set(spec) - allowed)
-    if extra:
-        raise ScenarioError(f"{where}: terrain kind {kind!r} takes {', '.join(sorted(allowed))}; "
-                            f"not {', '.join(extra)}")
+        raise ScenarioError(f"{where}: [terrain] needs a kind ({', '.join(terrains.KINDS)})")
     try:
-        return builders[kind](**spec)
-    except (TypeError, ValueError) as exc:
-        raise ScenarioError(f"{where}: terrain: {exc}") from None
-
-
-def _piecewise(x_m, z_m=None, left_z_m=None, right_z_m=None):
-    if z_m is not None and (left_z_m is not None or right_z_m is not None):
-        raise ValueError("give z_m for both tracks, or left_z_m and right_z_m")
-    left = z_m if z_m is not None else left_z_m
-    if left is None:
-        raise ValueError("piecewise terrain needs z_m (or left_z_m and right_z_m)")
-    return terrains.piecewise(x_m, left, right_z_m, name="piecewise")
+        terrains.terrain_from_spec(spec)
+    except terrains.TerrainError as exc:
+        raise ScenarioError(f"{where}: {exc}") from None
+    return dict(spec)
 
 
 def _check_controller_settings(where: str, data: dict) -> None:
-    from rover_hil.host.control.slip import SlipController
-    from rover_hil.host.control.speed import SpeedController
+    from rover_hil.host.control import SlipController, SpeedController
 
     for section, cls in (("speed", SpeedController), ("slip", SlipController)):
         values = data.get(section, {})

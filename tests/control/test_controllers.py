@@ -8,16 +8,17 @@ import math
 import numpy as np
 import pytest
 
-from rover_hil.host.control import CONTROLLERS, ConstantDuty, Observation, SlipController, SpeedController
+from rover_hil.host.control import CONTROLLERS, ConstantDuty, SlipController, SpeedController
 from rover_hil.host.control.slip import soil_torque_limit_table
 from rover_hil.host.estimation import FusedVelocity, ImuVelocity, SlipEstimator, make_velocity_estimator
+from rover_hil.host.observation import Observation
 from rover_hil.plant.rover import Rover
-from rover_hil.plant.terrain import flat, slope
+from rover_hil.plant.terrain import flat, slope, terrain_from_spec
 from rover_hil.scenarios import ScenarioError, load_scenario, scenario_from_toml
+from rover_hil.units import GRAVITY_M_S2 as G
 from rover_hil.wheel.model import WheelModel
 from rover_hil.wheel.motor import Motor
 
-G = 9.81
 PERIOD_S = 0.01
 
 
@@ -165,7 +166,7 @@ def test_registry_and_constant_duty():
 
 def test_builtin_scenarios_load_and_bad_files_are_named():
     fig12 = load_scenario("fig12")
-    assert fig12.terrain.height_m(fig12.terrain_spec["start_x_m"] + 1.0) > 0.0
+    assert terrain_from_spec(fig12.terrain).height_m(fig12.terrain["start_x_m"] + 1.0) > 0.0
     with pytest.raises(ScenarioError, match="unknown terrain kind 'lava'"):
         scenario_from_toml('[terrain]\nkind = "lava"', "x.toml")
     with pytest.raises(ScenarioError, match=r"\[slip\] does not take"):
@@ -174,4 +175,4 @@ def test_builtin_scenarios_load_and_bad_files_are_named():
         scenario_from_toml("name = ", "x.toml")
     piecewise = scenario_from_toml('[terrain]\nkind = "piecewise"\nx_m = [0, 1, 2]\n'
                                    'z_m = [0, 0.1, 0]', "p.toml")
-    assert piecewise.terrain.height_m(1.0, "right") == pytest.approx(0.1)
+    assert terrain_from_spec(piecewise.terrain).height_m(1.0, "right") == pytest.approx(0.1)

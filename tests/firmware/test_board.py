@@ -1,4 +1,5 @@
-"""The board logic in-process, on the real plant physics, with the clock under test control."""
+"""The board logic in-process, on the real plant physics, with the clock under test control:
+the boards' serial link on one end of an in-memory cable, the test on the other."""
 
 from __future__ import annotations
 
@@ -10,7 +11,6 @@ from hypothesis import strategies as st
 
 from firmware_sim.board import Board, wire_time, wrap_i32
 from firmware_sim.config import BoardConfig
-from firmware_sim.plant_link import InProcessPlant
 from protocol import (
     MESSAGES,
     PROTOCOL_VERSION,
@@ -22,6 +22,10 @@ from protocol import (
     encode,
 )
 from protocol.framing import encode_frame
+from rover_hil.link.memory import memory_ports
+from rover_hil.link.serial import ERROR_COUNTERS, SerialLink
+from rover_hil.plant.build import build_rover
+from rover_hil.plant.server import InProcessPlant
 
 SET_DUTY_ID = MESSAGES["SET_DUTY"].type_id
 
@@ -30,10 +34,11 @@ class Harness:
     """A board with its output decoded."""
 
     def __init__(self, max_rate: float | None = None, **config):
-        self.out = bytearray()
+        self.wire, boards_end = memory_ports()
+        self.link = SerialLink(boards_end)
         self.decoder = FrameDecoder()
-        self.plant = InProcessPlant()
-        self.board = Board(BoardConfig(**config), self.plant, self.out.extend, now=0.0,
+        self.plant = InProcessPlant(build_rover({"kind": "flat"}))
+        self.board = Board(BoardConfig(**config), self.plant, self.link, now=0.0,
                            max_telemetry_rate_hz=max_rate)
         self.seq = 0
 
@@ -43,13 +48,17 @@ class Harness:
         return self.raw(wire, now)
 
     def raw(self, wire: bytes, now: float = 0.0) -> list:
-        self.board.receive(wire, now)
+        self.wire.write(wire)
+        for _, item in self.link.poll(0.0):
+            self.board.receive(item, now)
         return self.take()
 
     def take(self) -> list:
-        frames = self.decoder.feed(bytes(self.out))
-        self.out.clear()
-        return frames
+        return self.decoder.feed(self.wire.read(1 << 20, 0.0))
+
+    def counters(self) -> dict:
+        """What the boards' link received and discarded."""
+        return self.link.counters()
 
     def duty(self, value: float, cycle: int, now: float = 0.0, steer: float = 0.0) -> list:
         fields = {"cycle": cycle, **{f"duty_{w}": value for w in WHEELS},
@@ -135,9 +144,10 @@ def test_bad_frames_are_counted_never_answered_and_the_next_frame_is_handled():
     for i in range(0, len(stream), 50):
         replies += h.raw(stream[i:i + 50])
     assert [r.msg_type for r in replies] == ["IDENTIFY_RESPONSE"]
-    counters = h.board.counters
-    assert counters.crc_errors == 1 and counters.framing_errors == 1 and counters.oversize_frames == 1
-    assert counters.bytes_discarded == len(stream) - len(good)
+    counters = h.counters()
+    assert counters["crc_errors"] == 1 and counters["framing_errors"] == 1
+    assert counters["oversize_frames"] == 1
+    assert counters["bytes_discarded"] == len(stream) - len(good)
 
 
 def test_the_watchdog_zeroes_the_duties_reports_once_and_latches_until_configure():
@@ -233,8 +243,7 @@ def test_no_garbage_crashes_the_board_and_every_good_request_is_answered(pieces,
     identities = [r for r in replies if r.msg_type == "IDENTIFY_RESPONSE"]
     # Junk that happens to be a valid frame may be answered too (NACK, or a reply).
     assert len(identities) >= asked
-    c = h.board.counters
-    errors = (c.crc_errors + c.framing_errors + c.oversize_frames + c.version_errors
-              + c.unknown_type + c.length_errors)
+    c = h.counters()
+    errors = sum(c[name] for name in ERROR_COUNTERS)
     # Every delimited chunk is either one frame or one counted error, nothing in between.
-    assert c.frames_rx + errors == asked + junk_chunks
+    assert c["frames_rx"] + errors == asked + junk_chunks

@@ -53,12 +53,16 @@ def test_emulate_with_a_model_runs_its_effects_on_the_plant(emulator, tmp_path):
 
 
 def test_the_in_process_plant_takes_a_model_too(tmp_path):
-    from firmware_sim.plant_link import InProcessPlant
+    from rover_hil.plant.build import build_rover, load_plant_model
+    from rover_hil.plant.server import InProcessPlant
 
     model_file = tmp_path / "model.json"
     GROUSER_MODEL.save(model_file)
-    plants = [InProcessPlant(), InProcessPlant(model=model_file), InProcessPlant(model=GROUSER_MODEL)]
-    samples = [plant.step(500, (0.5,) * 4, (0.0,) * 4) for plant in plants]
+    flat = {"kind": "flat"}
+    plants = [InProcessPlant(build_rover(flat)),
+              InProcessPlant(build_rover(flat, model=load_plant_model(model_file))),
+              InProcessPlant(build_rover(flat, model=GROUSER_MODEL))]
+    samples = [plant.step([(500, (0.5,) * 4)], (0.0,) * 4) for plant in plants]
     assert samples[1].velocity_m_s > samples[0].velocity_m_s
     assert samples[1].velocity_m_s == samples[2].velocity_m_s
 
@@ -94,7 +98,7 @@ def test_the_plant_process_rejects_a_bad_model_file_in_one_sentence(tmp_path):
     """The plant checks the file too (it loads it itself); its sentence reaches the
     boards' error through the plant's stderr."""
     missing = tmp_path / "gone.json"
-    result = subprocess.run([sys.executable, "-m", "rover_hil.plant.process", "--model",
+    result = subprocess.run([sys.executable, "-m", "rover_hil.plant", "--model",
                              str(missing)], capture_output=True, text=True, timeout=60,
                             stdin=subprocess.DEVNULL)
     assert result.returncode == 2

@@ -11,19 +11,20 @@ from hypothesis import strategies as st
 
 from firmware_sim.actuators import DutyOutput, Watchdog
 from firmware_sim.config import BoardConfig, SensorConfig
-from firmware_sim.pacing import RxPacer, TxPacer
-from firmware_sim.plant_link import InProcessPlant
 from firmware_sim.sensors import SensorModels
-from firmware_sim.uart import resample
 from protocol import FrameDecoder, encode
+from rover_hil.link.pacing import LinePacer
+from rover_hil.link.uart import resample
+from rover_hil.plant.build import build_rover
+from rover_hil.plant.server import InProcessPlant
 
 BYTE_115200 = 10 / 115_200
 
 
 @pytest.fixture(scope="module")
 def plant_sample():
-    plant = InProcessPlant()
-    plant.step(500, (0.5,) * 4, (0.2, -0.2, 0.0, 0.0))
+    plant = InProcessPlant(build_rover({"kind": "flat"}))
+    plant.step([(500, (0.5,) * 4)], (0.2, -0.2, 0.0, 0.0))
     return plant.sample
 
 
@@ -100,54 +101,56 @@ def test_board_config_names_bad_values():
     assert BoardConfig(time_mode="realtime").telemetry_rate_hz == 50.0
 
 
-def test_tx_pacer_releases_bytes_when_the_wire_would_have_delivered_them():
-    pacer = TxPacer(115_200, chunk_bytes=16)
+def test_the_pacer_releases_bytes_when_the_wire_would_have_delivered_them():
+    pacer = LinePacer(115_200, chunk_bytes=16)
     frame = bytes(range(1, 88))
-    assert pacer.push(frame, 0.0) and pacer.push(frame, 0.0)
-    assert pacer.due(15.5 * BYTE_115200) == b""  # not a whole chunk yet
+    assert pacer.push_tx(frame, 0.0) and pacer.push_tx(frame, 0.0)
+    assert pacer.due_tx(15.5 * BYTE_115200) == b""  # not a whole chunk yet
     assert pacer.next_deadline() == pytest.approx(16 * BYTE_115200)
-    assert pacer.due(16.01 * BYTE_115200) == frame[:16]
-    assert pacer.due(20 * BYTE_115200) == b""  # less than a chunk waiting
-    assert pacer.due(86.99 * BYTE_115200) == frame[16:86]  # all that is in
-    assert pacer.due(87.01 * BYTE_115200) == frame[86:]  # the frame's end goes at once
+    assert pacer.due_tx(16.01 * BYTE_115200) == frame[:16]
+    assert pacer.due_tx(20 * BYTE_115200) == b""  # less than a chunk waiting
+    assert pacer.due_tx(86.99 * BYTE_115200) == frame[16:86]  # all that is in
+    assert pacer.due_tx(87.01 * BYTE_115200) == frame[86:]  # the frame's end goes at once
     # The second frame queued behind the first: its last byte is in at 2 × 87 byte times.
-    assert pacer.due(173.9 * BYTE_115200) != b""
+    assert pacer.due_tx(173.9 * BYTE_115200) != b""
     assert pacer.queued_bytes == 1
-    assert pacer.due(174.01 * BYTE_115200) == frame[-1:]
+    assert pacer.due_tx(174.01 * BYTE_115200) == frame[-1:]
     assert pacer.next_deadline() == math.inf
 
 
-def test_tx_pacer_drops_whole_frames_when_full():
-    pacer = TxPacer(115_200, capacity_bytes=200)
+def test_the_pacer_drops_whole_frames_when_its_transmit_queue_is_full():
+    pacer = LinePacer(115_200, tx_capacity_bytes=200)
     frame = bytes(87)
-    assert pacer.push(frame, 0.0) and pacer.push(frame, 0.0)
-    assert not pacer.push(frame, 0.0)
+    assert pacer.push_tx(frame, 0.0) and pacer.push_tx(frame, 0.0)
+    assert not pacer.push_tx(frame, 0.0)
     assert pacer.frames_dropped == 1 and pacer.queued_bytes == 174
 
 
-def test_rx_pacer_hands_over_each_frame_when_its_last_byte_is_in():
-    pacer = RxPacer(115_200)
+def test_the_pacer_hands_over_each_frame_when_its_last_byte_is_in():
+    pacer = LinePacer(115_200)
     first, second = encode("IDENTIFY_REQUEST", {}, 1), encode("IDENTIFY_REQUEST", {}, 2)
-    pacer.push(first + second, 0.0)
-    assert pacer.due(len(first) * BYTE_115200 * 0.999) == []
-    ((arrived, data),) = pacer.due(len(first) * BYTE_115200 * 1.001)
-    assert data == first and arrived == pytest.approx(len(first) * BYTE_115200)
+    ends: list[int] = []
+    items = FrameDecoder().receive(first + second, ends)
+    pacer.push_rx(items, ends, len(first + second), 0.0)
+    assert pacer.due_rx(len(first) * BYTE_115200 * 0.999) == []
+    ((arrived, frame),) = pacer.due_rx(len(first) * BYTE_115200 * 1.001)
+    assert frame.raw == first and arrived == pytest.approx(len(first) * BYTE_115200)
     assert pacer.next_deadline() == pytest.approx((len(first) + len(second)) * BYTE_115200)
-    ((arrived, data),) = pacer.due(1.0)  # late: still with the time it was in
-    assert data == second and pacer.has_room
+    ((arrived, frame),) = pacer.due_rx(1.0)  # late: still with the time it was in
+    assert frame.raw == second and pacer.has_room
     assert arrived == pytest.approx((len(first) + len(second)) * BYTE_115200)
 
 
 @settings(max_examples=60, deadline=None)
 @given(sizes=st.lists(st.integers(1, 130), min_size=1, max_size=20),
        polls=st.lists(st.floats(0.0, 0.3), min_size=1, max_size=40))
-def test_no_byte_leaves_the_tx_pacer_before_its_time(sizes, polls):
-    pacer = TxPacer(115_200, capacity_bytes=10_000, chunk_bytes=8)
+def test_no_byte_leaves_the_pacer_before_its_time(sizes, polls):
+    pacer = LinePacer(115_200, tx_capacity_bytes=10_000, chunk_bytes=8)
     for size in sizes:
-        pacer.push(bytes(size), 0.0)
+        pacer.push_tx(bytes(size), 0.0)
     released = 0
     for now in sorted(polls) + [1.0]:
-        released += len(pacer.due(now))
+        released += len(pacer.due_tx(now))
         assert released <= now / BYTE_115200 + 1e-6
     assert released == sum(sizes)  # and nothing is lost
 

@@ -9,27 +9,28 @@ import sys
 
 import pytest
 
-from firmware_sim.plant_link import InProcessPlant, PlantError, PlantLink
-from rover_hil.plant.process import (
-    REQUEST,
-    TRUTH_COLUMNS,
-    body_rates,
-    specific_force,
-)
+from firmware_sim.plant_link import PlantError, PlantLink
+from rover_hil.plant.build import build_rover
+from rover_hil.plant.channel import REQUEST, SEGMENT, pack_step
+from rover_hil.plant.sensing import body_rates, specific_force
+from rover_hil.plant.server import InProcessPlant
+from rover_hil.plant.truth import TRUTH_COLUMNS
+from rover_hil.units import GRAVITY_M_S2 as G
 
-G = 9.81
 DUTY = (0.6, 0.6, 0.6, 0.6)
 STEER = (0.1, 0.1, 0.0, 0.0)
+SLOPE = {"kind": "slope", "angle_deg": 4.0, "start_x_m": 0.3}
+HUMP = {"kind": "hump"}
 
 
 def test_the_plant_process_steps_logs_truth_and_exits_cleanly(tmp_path):
     truth = tmp_path / "truth.csv"
-    plant = PlantLink(terrain="slope:4:0.3", truth_log=str(truth))
+    plant = PlantLink(terrain=SLOPE, truth_log=str(truth))
     try:
         plant.wait_ready(240)
         assert plant.dt_s == 1e-3 and plant.current_limit_A == 2.0
         for _ in range(100):
-            sample = plant.step(10, DUTY, STEER)
+            sample = plant.step([(10, DUTY)], STEER)
         assert sample.time_s == pytest.approx(1.0) and sample.steps == 1000
         assert len(sample.wheel_angle_rad) == 4 and sample.omega_rad_s[0] > 1.0
         assert sample.steering_rad[0] == pytest.approx(0.1, abs=1e-3)  # servo settled
@@ -48,21 +49,41 @@ def test_the_plant_process_steps_logs_truth_and_exits_cleanly(tmp_path):
         assert math.isfinite(float(last[name]))
 
 
-@pytest.mark.parametrize("busy_wait", [False, True])
-def test_the_process_gives_the_same_bits_as_the_physics_in_process(busy_wait):
-    local = InProcessPlant(terrain="hump")
-    remote = PlantLink(terrain="hump", busy_wait=busy_wait)
+def test_one_request_carries_the_periods_duty_segments():
+    """Three segments in one request give the same plant as three requests, and the truth
+    log's row holds the last segment's duties."""
+    import io
+
+    one_stream, three_stream = io.StringIO(), io.StringIO()
+    one = InProcessPlant(build_rover(HUMP), one_stream)
+    three = InProcessPlant(build_rover(HUMP), three_stream)
+    segments = [(1, (0.1,) * 4), (1, (0.2,) * 4), (8, (0.3,) * 4)]
+    for _ in range(20):
+        a = one.step(segments, STEER)
+        for segment in segments:
+            b = three.step([segment], STEER)
+    assert [getattr(a, s) for s in a.__slots__] == [getattr(b, s) for s in b.__slots__]
+    # (+ the sample each takes at start-up)
+    assert one.requests == 1 + 20 and three.requests == 1 + 60 and one.steps == three.steps == 200
+    rows = list(csv.DictReader(io.StringIO(one_stream.getvalue())))
+    assert len(rows) == 1 + 20 and float(rows[-1]["duty_rr"]) == 0.3
+
+
+def test_the_process_gives_the_same_bits_as_the_physics_in_process():
+    local = InProcessPlant(build_rover(HUMP))
+    remote = PlantLink(terrain=HUMP)
     try:
         remote.wait_ready(240)
         for n in (0, 1, 10, 37, 500):
-            a, b = local.step(n, DUTY, STEER), remote.step(n, DUTY, STEER)
+            segments = [(n, DUTY)] if n < 10 else [(3, (0.2,) * 4), (n - 3, DUTY)]
+            a, b = local.step(segments, STEER), remote.step(segments, STEER)
             assert [getattr(a, s) for s in a.__slots__] == [getattr(b, s) for s in b.__slots__]
     finally:
         remote.close()
 
 
 def test_the_plant_ends_when_its_channel_closes():
-    plant = PlantLink()
+    plant = PlantLink(terrain={"kind": "flat"})
     plant.wait_ready(240)
     plant.process.stdin.close()  # what the boards' death looks like from the plant
     assert plant.process.wait(30) == 0
@@ -70,20 +91,25 @@ def test_the_plant_ends_when_its_channel_closes():
 
 
 def test_a_plant_that_cannot_start_says_why():
-    plant = PlantLink(terrain="nowhere")
+    plant = PlantLink(terrain={"kind": "nowhere"})
     with pytest.raises(PlantError, match="unknown terrain"):
         plant.wait_ready(240)
     plant.close()
 
 
-def test_a_malformed_request_stops_the_plant_with_a_message():
-    process = subprocess.Popen([sys.executable, "-m", "rover_hil.plant.process"],
+@pytest.mark.parametrize(("request_bytes", "message"), [
+    (REQUEST.pack(99, 0, *(0.0,) * 4), b"unknown request op 99"),
+    (REQUEST.pack(1, 1, *(0.0,) * 4) + SEGMENT.pack(10, 1.5, 0.0, 0.0, 0.0), b"outside [-1, 1]"),
+    (pack_step([(10, DUTY)], (math.nan, 0.0, 0.0, 0.0)), b"non-finite steering"),
+])
+def test_a_malformed_request_stops_the_plant_with_a_message(request_bytes, message):
+    process = subprocess.Popen([sys.executable, "-m", "rover_hil.plant"],
                                stdin=subprocess.PIPE, stdout=subprocess.PIPE, stderr=subprocess.PIPE)
     process.stdout.read(20)  # HELLO
-    process.stdin.write(REQUEST.pack(99, 1, *(0.0,) * 8))
+    process.stdin.write(request_bytes)
     process.stdin.flush()
     _, stderr = process.communicate(timeout=60)
-    assert process.returncode == 1 and b"unknown request op 99" in stderr
+    assert process.returncode == 1 and message in stderr
 
 
 def test_specific_force_is_what_an_accelerometer_reads():
@@ -99,36 +125,3 @@ def test_body_rates_follow_the_right_hand_axes():
     # A nose-up pitch rate is a negative rate about y (y to the left).
     assert body_rates(0.3, 0.0, 0.0) == pytest.approx((0.0, -0.3, 0.0))
     assert body_rates(0.0, 0.2, 0.0) == pytest.approx((0.2, 0.0, 0.0))
-
-
-def test_the_plant_gives_up_its_cpu_after_each_reply_before_it_logs_truth(monkeypatch):
-    """The boards wait for the reply, the truth row does not: on a shared CPU the plant
-    lets whoever is queued there (the boards) run before it writes the row."""
-    import io
-    import os
-
-    from rover_hil.plant import process
-
-    events = []
-
-    class Truth(io.StringIO):
-        def write(self, text):
-            events.append("truth")
-            return super().write(text)
-
-    write_all = process._write_all
-    monkeypatch.setattr(process, "_write_all", lambda fd, data: (events.append("reply"),
-                                                                  write_all(fd, data)))
-    monkeypatch.setattr(process.os, "sched_yield", lambda: events.append("yield"))
-    server = process.PlantServer(process.build_rover("flat", "bogie", 1e-3), Truth())
-    requests_r, requests_w = os.pipe()
-    replies_r, replies_w = os.pipe()
-    os.write(requests_w, REQUEST.pack(process.OP_STEP, 10, *DUTY, *STEER) * 2)
-    os.close(requests_w)  # end of file after the two requests
-    events.clear()
-    try:
-        process.serve(server, requests_r, replies_w)
-    finally:
-        for fd in (requests_r, replies_r, replies_w):
-            os.close(fd)
-    assert events == ["reply"] + ["reply", "yield", "truth"] * 2  # hello, then each request

@@ -7,9 +7,12 @@ import pytest
 
 from firmware_sim.config import BoardConfig
 from firmware_sim.emulator import Emulator
-from firmware_sim.plant_link import InProcessPlant
 from protocol import DUTY_FIELDS, STEER_SETPOINT_FIELDS, FrameDecoder, encode
-from rover_hil.transport import Transport
+from rover_hil.link.base import Port
+from rover_hil.link.pacing import LinePacer
+from rover_hil.link.serial import SerialLink
+from rover_hil.plant.build import build_rover
+from rover_hil.plant.server import InProcessPlant
 
 BAUD = 115_200
 BYTE_S = 10 / BAUD
@@ -24,7 +27,7 @@ class SteppedClock:
         return self.now_s
 
 
-class ScriptedLink(Transport):
+class ScriptedLink(Port):
     """Hands the emulator one command at ``START_S``; a read that would wait, waits on the
     stepped clock. Keeps what the emulator writes, with the time, until its answer is out."""
 
@@ -57,25 +60,25 @@ class SlowPlant(InProcessPlant):
 
     def __init__(self, clock: SteppedClock, step_wall_s: float):
         self.clock, self.step_wall_s = clock, 0.0
-        super().__init__()
+        super().__init__(build_rover({"kind": "flat"}))
         self.step_wall_s = step_wall_s
 
-    def step(self, n_steps, duty, steering_rad):
+    def step(self, segments, steering_rad):
         self.clock.now_s += self.step_wall_s
-        return super().step(n_steps, duty, steering_rad)
+        return super().step(segments, steering_rad)
 
 
 def answer_times(plant_wall_s: float, response_time_s: float = 1e-4):
     """(when SET_DUTY's last byte was in, when TELEMETRY's last byte went out, the frames)."""
     clock = SteppedClock()
-    # A duty within one PWM update's slew: one plant request for the whole period.
     fields = {"cycle": 1, **dict.fromkeys(DUTY_FIELDS, 0.005),
               **dict.fromkeys(STEER_SETPOINT_FIELDS, 0.0)}
     command = encode("SET_DUTY", fields, 0)
     telemetry_size = 87
     link = ScriptedLink(clock, command, telemetry_size)
-    emulator = Emulator(link, BoardConfig(time_mode="lockstep", response_time_s=response_time_s),
-                        SlowPlant(clock, plant_wall_s), baud=BAUD, paced=True, clock=clock)
+    paced = SerialLink(link, pacer=LinePacer(BAUD), clock=clock)
+    emulator = Emulator(paced, BoardConfig(time_mode="lockstep", response_time_s=response_time_s),
+                        SlowPlant(clock, plant_wall_s), clock=clock)
     link.emulator = emulator
     emulator.run()
     frames = FrameDecoder().feed(b"".join(data for _, data in link.writes))

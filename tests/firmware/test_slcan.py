@@ -326,3 +326,27 @@ def test_a_host_that_stops_reading_loses_whole_frames_never_half_of_one(adapter,
     assert adapter.counters.frames_tx + adapter.counters.dropped_unread == 2000
     backlog = read_reply(adapter, raw_host, 100_000, timeout_s=0.3)
     assert backlog == b"T1234567880001020304050607\r" * adapter.counters.frames_tx
+
+
+def test_an_adapter_on_a_bus_at_another_bitrate_passes_nothing_either_way():
+    adapter = SlcanAdapterBus(bitrate=500_000)
+    try:
+        wrong = open_host(adapter, bitrate=250_000)
+        try:
+            wrong.send(FRAMES[0])
+            assert adapter.recv(0.2) is None  # the host's frame never reached the bus
+            adapter.send(FRAMES[1])
+            assert wrong.recv(0.2) is None  # nor the bus's frame the host
+            assert adapter.counters.bitrate_mismatch_frames == 2 and adapter.mismatched
+        finally:
+            wrong.shutdown()
+        pump_until(adapter, lambda: not adapter.is_open)
+        right = open_host(adapter, bitrate=500_000)
+        try:
+            right.send(FRAMES[2])
+            assert key(adapter.recv(2.0)) == key(FRAMES[2])
+            assert not adapter.mismatched
+        finally:
+            right.shutdown()
+    finally:
+        adapter.shutdown()

@@ -1,4 +1,4 @@
-"""Emulators (``python -m firmware_sim``) and host CLIs as real separate processes."""
+"""Emulators (``python -m rover_hil emulate``) and host CLIs as real separate processes."""
 
 from __future__ import annotations
 
@@ -15,23 +15,14 @@ from pathlib import Path
 
 import pytest
 
+from rover_hil.scenarios.run import process_gone
+
 # The first start on a machine compiles the plant (numba, ~10 s); a loaded CI machine
 # may take several times that.
 START_TIMEOUT_S = 240.0
 CLI = [sys.executable, "-c", "from rover_hil.cli import main; main()"]
 # The same drive command without importing the whole command line (and its start-up).
 DRIVE = [sys.executable, "-m", "rover_hil", "drive"]
-
-
-def process_gone(pid: int) -> bool:
-    try:
-        os.kill(pid, 0)
-    except ProcessLookupError:
-        return True
-    try:  # exited but not yet reaped by its (new) parent: gone all the same
-        return Path(f"/proc/{pid}/stat").read_text().split(") ")[1].startswith("Z")
-    except (OSError, IndexError):
-        return True
 
 
 def _gone_within(pid: int, timeout_s: float) -> bool:
@@ -149,16 +140,11 @@ def read_log(path: Path) -> list[dict[str, str]]:
         return list(csv.DictReader(stream))
 
 
-def clean_identify_exchange(transport, recorder, seq: int, timeout_s: float = 30.0) -> None:
+def clean_identify_exchange(link, recorder, timeout_s: float = 30.0) -> None:
     """One more IDENTIFY exchange once the injected faults are off, so that a frame lost at
     the very end of a run shows as a sequence gap too. Waits for the second response."""
-    wire_format = transport.wire_format
-    if wire_format.idle is not None:  # flush the board's receiver of a half-received frame
-        transport.write(wire_format.idle)
-        recorder.sent_idle(len(wire_format.idle))
-    wire = wire_format.encode("IDENTIFY_REQUEST", {}, seq)
-    transport.write(wire)
-    recorder.sent(wire)
+    link.wake()  # flush the board's receiver of a half-received frame
+    recorder.sent(link.send("IDENTIFY_REQUEST", {}))
     deadline = time.monotonic() + timeout_s
     while recorder.rx_by_type.get("IDENTIFY_RESPONSE", 0) < 2 and time.monotonic() < deadline:
-        recorder.receive(transport.read(4096, 0.5))
+        recorder.received(link.poll(0.5))

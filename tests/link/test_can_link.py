@@ -62,6 +62,7 @@ def test_closed_loop_over_the_emulated_slcan_adapter_accounts_for_every_frame(em
     # The host's python-can log holds the same frames, readable by python-can.
     logged = list(can.LogReader(str(can_log)))
     assert len(logged) == bus["can_frames"]
+    board.stop()  # the plant flushes its truth log when the boards stop it
     truth = read_log(board.truth_log)
     assert float(truth[-1]["x_m"]) > 0.05  # the rover moved
 

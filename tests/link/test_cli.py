@@ -11,7 +11,8 @@ import time
 import pytest
 
 from protocol import FrameDecoder, encode
-from rover_hil.transport import PtyTransport, SerialTransport
+from rover_hil.link.pty import PtyPort
+from rover_hil.link.serial_port import SerialPort
 
 from .conftest import process_gone, run_cli, run_drive, wait_until
 
@@ -38,16 +39,16 @@ def test_a_file_that_is_not_a_serial_port_is_named(tmp_path):
 
 
 def test_a_busy_port_is_named():
-    device = PtyTransport()
+    device = PtyPort()
     try:
-        with SerialTransport(device.slave_path):
+        with SerialPort(device.slave_path):
             _one_sentence_error(run_drive("--port", device.slave_path), "busy")
     finally:
         device.close()
 
 
 def test_a_port_with_nothing_answering_is_named():
-    device = PtyTransport()
+    device = PtyPort()
     try:
         result = run_drive("--port", device.slave_path, "--connect-timeout", "1")
     finally:
@@ -121,7 +122,7 @@ def test_the_plant_does_not_outlive_a_killed_emulator(emulator):
 
 def test_emulate_serves_a_given_serial_port(tmp_path):
     """--port: the boards on a device the test made, the test as the host on its other end."""
-    wire = PtyTransport()
+    wire = PtyPort()
     ready = tmp_path / "ready.json"
     process = subprocess.Popen([sys.executable, "-m", "rover_hil", "emulate", "--port", wire.slave_path,
                                 "--lockstep", "--ready-file", str(ready)],

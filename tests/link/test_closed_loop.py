@@ -5,10 +5,10 @@ from __future__ import annotations
 import json
 import os
 from collections import Counter
+from pathlib import Path
 
 import pytest
 
-from firmware_sim.busy_wait import usable_cpus
 from protocol import MESSAGES
 from rover_hil.host.recorder import log_columns
 
@@ -26,12 +26,6 @@ def _drive(port: str, log, *extra: str) -> dict:
 
 def test_a_closed_loop_runs_and_its_log_accounts_for_every_frame(emulator, tmp_path):
     board = emulator(lockstep=True)
-    assert board.info["busy_wait"] == (usable_cpus() >= 2)  # the default in unpaced lockstep
-    if board.info["busy_wait"] and hasattr(os, "sched_getaffinity"):
-        # Polling boards keep their plant on their own CPU, and only that one.
-        cpu = board.info["cpu"]
-        assert os.sched_getaffinity(board.info["pid"]) == {cpu}
-        assert os.sched_getaffinity(board.info["plant_pid"]) == {cpu}
     log = tmp_path / "link.csv"
     summary = _drive(board.port, log, "--duration", "2", "--controller", "speed")
     board_stats = (board.stop(), board.stats())[1]["board"]
@@ -71,9 +65,7 @@ def test_a_closed_loop_runs_and_its_log_accounts_for_every_frame(emulator, tmp_p
 def test_a_lockstep_run_with_a_seed_gives_the_same_log_twice(emulator, tmp_path):
     logs, truths = [], []
     for run, seed in enumerate((7, 7, 8)):
-        # The second run sleeps where the others may poll: how the boards wait changes nothing.
-        waiting = ("--no-busy-wait",) if run == 1 else ()
-        board = emulator(*waiting, lockstep=True, seed=seed, terrain="slope:5:0.6", name=f"run{run}")
+        board = emulator(lockstep=True, seed=seed, terrain="slope:5:0.6", name=f"run{run}")
         log = tmp_path / f"run{run}.csv"
         _drive(board.port, log, "--duration", "3")
         board.stop()
@@ -90,9 +82,6 @@ def test_a_lockstep_run_with_a_seed_gives_the_same_log_twice(emulator, tmp_path)
 
 def test_realtime_streaming_loop_runs_with_pacing(emulator, tmp_path):
     board = emulator(lockstep=False, pace=True)
-    assert not board.info["busy_wait"] and board.info["cpu"] is None
-    if hasattr(os, "sched_getaffinity"):  # a sleeping board is left where the system puts it
-        assert os.sched_getaffinity(board.info["plant_pid"]) == os.sched_getaffinity(0)
     log = tmp_path / "stream.csv"
     summary = _drive(board.port, log, "--duration", "1.5", "--rate", "50")
     rows = read_log(log)
@@ -146,10 +135,34 @@ def test_the_host_can_disconnect_and_reconnect(emulator, tmp_path):
 
 
 def test_a_second_host_on_the_same_port_is_told_it_is_busy(emulator, tmp_path):
-    from rover_hil.transport import SerialTransport
+    from rover_hil.link.serial_port import SerialPort
 
     board = emulator(lockstep=True)
-    with SerialTransport(board.port):
+    with SerialPort(board.port):
         result = run_drive("--port", board.port, "--duration", "1")
     assert result.returncode != 0
     assert "busy" in result.stderr and "Traceback" not in result.stderr
+
+
+def _cpu_seconds(pid: int) -> float:
+    """User + system CPU time of a process so far (Linux: /proc/PID/stat fields 14, 15)."""
+    fields = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
+    return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
+
+
+@pytest.mark.skipif(not os.path.exists("/proc/self/stat"), reason="needs Linux /proc")
+@pytest.mark.parametrize("lockstep", [True, False])
+def test_boards_and_plant_wait_in_the_kernel_and_keep_to_no_cpu(emulator, lockstep):
+    """Nothing spins or pins a CPU: many harnesses may share a machine. Boards nobody
+    talks to, and their plant, use next to no CPU, and may run on any CPU."""
+    import time
+
+    board = emulator(lockstep=lockstep, pace=not lockstep)
+    pids = (board.info["pid"], board.info["plant_pid"])
+    if hasattr(os, "sched_getaffinity"):
+        for pid in pids:
+            assert os.sched_getaffinity(pid) == os.sched_getaffinity(0)
+    before = [_cpu_seconds(pid) for pid in pids]
+    time.sleep(2.0)
+    used = [_cpu_seconds(pid) - start for pid, start in zip(pids, before, strict=True)]
+    assert all(cpu < 0.2 for cpu in used), used  # a spinning process would use ~2 s each

@@ -5,9 +5,11 @@ from __future__ import annotations
 import pytest
 
 from rover_hil.host.control import SpeedController
-from rover_hil.host.recorder import ERROR_COUNTERS, Recorder
+from rover_hil.host.recorder import Recorder
 from rover_hil.host.station import Station, StationConfig
-from rover_hil.transport import CorruptingTransport, Corruption, SerialTransport
+from rover_hil.link.faults import Corruption, NoisyLine
+from rover_hil.link.serial import ERROR_COUNTERS, SerialLink
+from rover_hil.link.serial_port import SerialPort
 
 from .conftest import clean_identify_exchange, read_log
 
@@ -16,25 +18,27 @@ from .conftest import clean_identify_exchange, read_log
 def test_garbage_truncated_frames_bad_crcs_and_oversize_frames_are_counted_and_skipped(
         emulator, tmp_path, seed):
     board = emulator(lockstep=True)
-    noisy = CorruptingTransport(
-        SerialTransport(board.port),
+    noisy = NoisyLine(
+        SerialPort(board.port),
         read=Corruption(bit_flip=0.03, truncate=0.03, garbage=0.05, oversize=0.03),
         write=Corruption(bit_flip=0.02, truncate=0.02, drop=0.01, garbage=0.05, oversize=0.03),
         seed=seed, skip_frames=2)  # let the handshake through untouched
+    link = SerialLink(noisy)
     log_path = tmp_path / "noisy.csv"
     controller = SpeedController()
     with open(log_path, "w", newline="") as log:
         recorder = Recorder(log, tuple(controller.diagnostics()))
-        station = Station(noisy, controller, recorder,
+        station = Station(link, controller, recorder,
                           StationConfig(watchdog_timeout_s=10.0, reply_timeout_s=0.1))
         station.connect()
         run = station.run(3.0)
         # Noise off, then one more exchange: a frame lost at the very end shows as a gap too.
-        noisy.set_corruption(read=Corruption(), write=Corruption())
-        clean_identify_exchange(noisy, recorder, station.seq)
+        noisy.set_faults(read=Corruption(), write=Corruption())
+        clean_identify_exchange(link, recorder)
+        recorder.received(link.drain())
         recorder.close()
-        summary = recorder.summary()
-        noisy.close()
+        summary = station.summary()
+        link.close()
     board.stop()
     board_counters = board.stats()["board"]
     reading, writing = noisy.reading.counts, noisy.writing.counts

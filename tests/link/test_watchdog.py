@@ -7,11 +7,11 @@ import time
 
 import numpy as np
 
-from protocol import WHEELS, DriverStatus, ErrorCode, FaultFlags, encode
+from protocol import WHEELS, DriverStatus, ErrorCode, FaultFlags, Frame
 from rover_hil.host.control import ConstantDuty, SpeedController
 from rover_hil.host.recorder import Recorder
 from rover_hil.host.station import Station, StationConfig
-from rover_hil.transport import SerialTransport
+from rover_hil.link.serial import open_serial
 
 from .conftest import read_log
 
@@ -19,30 +19,25 @@ DUTY = {f"duty_{w}": 0.8 for w in WHEELS} | {f"steer_setpoint_{w}_rad": 0.0 for 
 
 
 class Link:
-    """The host side at frame level, for exchanges the station would never make."""
+    """The host side at message level, for exchanges the station would never make."""
 
     def __init__(self, port: str):
-        self.transport = SerialTransport(port)
-        self.recorder = Recorder(None)
-        self.seq = 0
+        self.link = open_serial(port)
 
     def send(self, name: str, fields: dict) -> int:
-        seq = self.seq
-        self.transport.write(encode(name, fields, seq))
-        self.seq += 1
-        return seq
+        return self.link.send(name, fields).seq
 
     def frames(self, seconds: float) -> list:
         deadline = time.monotonic() + seconds
         frames = []
         while (left := deadline - time.monotonic()) > 0:
-            frames += self.recorder.receive(self.transport.read(4096, min(left, 0.05)))
+            frames += [item for _, item in self.link.poll(min(left, 0.05)) if type(item) is Frame]
         return frames
 
     def first(self, kind: str, seconds: float = 10.0):
         deadline = time.monotonic() + seconds
         while time.monotonic() < deadline:
-            for frame in self.recorder.receive(self.transport.read(4096, 0.05)):
+            for frame in self.frames(0.05):
                 if frame.msg_type == kind:
                     return frame
         raise AssertionError(f"no {kind} within {seconds} s")
@@ -97,7 +92,7 @@ def test_the_watchdog_trips_when_the_host_goes_silent_and_the_wheels_stop(emulat
     resumed = [f for f in link.frames(1.0) if f.msg_type == "TELEMETRY"]
     assert all(resumed[-1].fields[f"driver_status_{w}"] & DriverStatus.ENABLED for w in WHEELS)
     assert _omega(resumed[-1]) > 1.0
-    link.transport.close()
+    link.link.close()
     board.stop()
     # Ground truth: the duties the plant got dropped to 0 at the trip and came back after.
     truth = read_log(board.truth_log)
@@ -127,7 +122,7 @@ class StallsOnce(SpeedController):
 def _station(port: str, controller, on_fault: str) -> tuple[Station, io.StringIO]:
     log = io.StringIO()
     recorder = Recorder(log, tuple(controller.diagnostics()))
-    station = Station(SerialTransport(port), controller, recorder,
+    station = Station(open_serial(port), controller, recorder,
                       StationConfig(watchdog_timeout_s=0.5, on_fault=on_fault))
     station.connect()
     return station, log
@@ -137,7 +132,7 @@ def test_in_lockstep_a_stalled_host_gets_a_fault_and_the_station_stops(emulator)
     board = emulator(lockstep=True)
     station, log = _station(board.port, StallsOnce(0.5, 1.2), "stop")
     summary = station.run(2.0)
-    station.transport.close()
+    station.link.close()
     assert summary["stopped_by"] == "fault: WATCHDOG"
     assert summary["faults"] == 1 and summary["fault"]["wheel_mask"] == 0b1111
     # Simulated time stood still while the host was silent: the fault came at 0.5 s.
@@ -149,7 +144,7 @@ def test_with_on_fault_reconfigure_the_station_clears_the_fault_and_goes_on(emul
     board = emulator(lockstep=True)
     station, _ = _station(board.port, StallsOnce(0.5, 1.2), "reconfigure")
     summary = station.run(2.0)
-    station.transport.close()
+    station.link.close()
     assert summary["stopped_by"] == "duration"
     assert summary["faults"] == 1 and summary["reconfigurations"] == 1
     assert summary["duration_s"] >= 2.0 - 1e-9
@@ -159,5 +154,5 @@ def test_a_constant_duty_host_runs_to_the_end_without_faults(emulator):
     board = emulator(lockstep=True)
     station, _ = _station(board.port, ConstantDuty(0.5), "stop")
     summary = station.run(1.0)
-    station.transport.close()
+    station.link.close()
     assert summary["stopped_by"] == "duration" and summary["faults"] == 0

@@ -1,13 +1,15 @@
 """The plant runs a fitted wheel model: the library's physical effects in the rover kernel.
 
-``WheelModel.evaluate`` defines each effect (numpy around the ``evaluate_arrays`` kernel,
-some of them as a pass over its outputs); the rover's step cannot post-process, so the
-effects enter ``wheel_point`` as kernel parameters (``kernel_terms``). These tests hold the
-two to each other, and the plant without effects to its bits from before.
+Each physical effect is one implementation (`rover_hil.wheel.effects`, ``to_kernel``): the
+arguments it gives ``wheel_point``, which both ``WheelModel.evaluate`` and the rover's
+compiled step pass. These tests hold the two paths to each other, and the plant to its
+recorded references: `tests/plant/data/rover_physics.json` to 1e-10 (never re-recorded) and
+`tests/plant/data/rover_bits.json` bit for bit on the platform it was recorded on
+(re-recorded with ``python tools/record_plant_reference.py "why"`` only for a change meant
+to move the numbers).
 """
 
 import json
-import math
 import platform
 from pathlib import Path
 
@@ -15,8 +17,8 @@ import numba
 import numpy as np
 import pytest
 
-from rover_hil.plant.process import build_rover, describe_model, load_plant_model
-from rover_hil.plant.rover import _S_HK, _S_OMEGA, _S_V, Rover, RoverGeometry
+from rover_hil.plant.build import build_rover, describe_model, load_plant_model
+from rover_hil.plant.rover import Rover, RoverGeometry
 from rover_hil.plant.terrain import flat, hump, slope
 from rover_hil.wheel import kernel as ws
 from rover_hil.wheel.effects import INSTRUMENT_EFFECTS, LIBRARY, PHYSICAL_EFFECTS, kernel_terms
@@ -27,8 +29,8 @@ from rover_hil.wheel.options import COHESION_UNITS, ModelOptions
 
 from .test_rover import assert_comes_to_rest_without_duty
 
-REFERENCE = Path(__file__).with_name("data") / "rover_before_effects.json"
-LATEST = Path(__file__).with_name("data") / "rover_latest.json"
+PHYSICS = Path(__file__).with_name("data") / "rover_physics.json"
+BITS = Path(__file__).with_name("data") / "rover_bits.json"
 
 SINGLE = [("grouser", 0.02), ("bulldozing", 4e5), ("slip_sinkage", 0.4), ("exit_angle", 0.3)]
 COMBINATIONS = [
@@ -100,15 +102,11 @@ def test_vertical_balance_is_solved_unscaled_as_the_grouser_effect_defines_it():
 
 def _place(rover: Rover, slip: float, v: float = 0.1):
     """Put the rover in a steady state at ``slip`` (driving or braking) and sample its
-    wheel forces without advancing (dt = 0): the kernel as the step calls it."""
+    wheel forces without advancing: the kernel as the step calls it."""
     r = rover.parameters.wheel.radius_m
     rim = v / (1.0 - slip) if slip >= 0 else v * (1.0 + slip)
-    rover.state[_S_V] = v
-    rover.state[_S_OMEGA:_S_OMEGA + 4] = rim / r
-    rover.state[_S_HK:_S_HK + 4] = rover.parameters.soil.c2_m * abs(slip)
-    rover._out[0] = 0.0  # static loads: no load transfer from the last placement's accel
-    rover.step(np.zeros(4), dt_s=0.0)
-    return rover.truth()
+    return rover.place(velocity_m_s=v, omega_rad_s=[rim / r] * 4,
+                       sinkage_kinetic_m=[rover.parameters.soil.c2_m * abs(slip)] * 4)
 
 
 @pytest.mark.parametrize("effects", COMBINATIONS, ids=lambda e: "+".join(n for n, _ in e))
@@ -156,15 +154,15 @@ def test_effect_terms_are_neutral_without_effects_and_follow_each_effect():
 # -- no effects: bit for bit what the plant did before it took effects ----------------
 
 
-def _reference_runs():
-    """The same runs as tests/plant/data/rover_before_effects.json, recorded with the code
-    before this change (its ``recorded_with``)."""
+def reference_runs():
+    """The runs the references hold: three trajectories (state and outputs after each leg
+    of a duty schedule) and a grid of wheel forces."""
 
     def trajectory(rover, schedule):
         rows = []
         for n, duty in schedule:
             rover.advance(n, np.asarray(duty, float))
-            rows.append(rover.state.tolist() + rover._out.tolist())
+            rows.append(rover.snapshot().tolist())
         return rows
 
     runs = {
@@ -187,28 +185,27 @@ def _same_platform(recorded: dict) -> bool:
             and recorded["numba"] == numba.__version__)
 
 
-def test_without_effects_the_plant_is_what_it_was_before_effects():
-    """Same numbers as the plant before it took model effects (the quadrature has since
-    been reordered, which moves the last bits: 3e-12 at most)."""
-    expected = json.loads(REFERENCE.read_text())
+def test_without_effects_the_plant_holds_its_physics_reference():
+    """To 1e-10 on any platform: a reordering of the arithmetic (the quadrature's) moves
+    the last bits, 3e-12 at most, a change of the physics far more."""
+    expected = json.loads(PHYSICS.read_text())
     expected.pop("recorded_with")
-    got = _reference_runs()
+    got = reference_runs()
     for name, rows in expected.items():
         np.testing.assert_allclose(np.array(got[name]), np.array(rows), rtol=1e-10,
                                    atol=1e-12, err_msg=name)
 
 
-def test_the_plant_is_bit_for_bit_what_it_was():
+def test_the_plant_is_bit_for_bit_its_reference():
     """Exact on the platform the reference was recorded on: a change that moves any bit
-    of the physics shows here first (re-record it with
-    ``python -m tests.plant.test_model_effects`` only for a change meant to)."""
-    expected = json.loads(LATEST.read_text())
+    of the physics shows here first."""
+    expected = json.loads(BITS.read_text())
     recorded = expected.pop("recorded_with")
     if not _same_platform(recorded):
         pytest.skip(f"reference recorded with numpy {recorded['numpy']}, numba "
                     f"{recorded['numba']} on {recorded['machine']}: another libm or compiler "
                     "may round differently (the test above still holds it to 1e-10)")
-    got = _reference_runs()
+    got = reference_runs()
     for name, rows in expected.items():
         assert got[name] == rows, name  # every float equal
 
@@ -220,8 +217,7 @@ def test_effects_at_their_neutral_values_change_no_bit():
     for rover in (a, b):
         rover.run(np.full(4, 0.7), 0.4)
         rover.run(np.array([0.9, -0.2, 0.5, 1.0]), 0.2)
-    assert a.state.tobytes() == b.state.tobytes()
-    assert a._out.tobytes() == b._out.tobytes()
+    assert a.snapshot().tobytes() == b.snapshot().tobytes()
 
 
 # -- dynamics with effects -------------------------------------------------------------
@@ -234,11 +230,11 @@ ALL_PHYSICAL = (("grouser", 0.02), ("bulldozing", 1e4), ("slip_sinkage", 0.2),
                 ("exit_angle", 0.2))
 
 
-def _quiet(rover: Rover, steps: int = 300):
-    """Step one at a time; return the per-step speeds and wheel speeds."""
+def _quiet(rover: Rover, duty, steps: int = 300):
+    """Step one at a time holding ``duty``; return the per-step speeds and wheel speeds."""
     v, omega = [], []
     for _ in range(steps):
-        rover.step(rover._duty.copy())
+        rover.step(duty)
         v.append(rover.truth().velocity_m_s)
         omega.append(rover.truth().omega_rad_s.copy())
     return np.array(v), np.array(omega)
@@ -252,7 +248,7 @@ def test_a_stalled_rover_with_the_effects_does_not_chatter(effects):
     still settle without step-to-step oscillation."""
     spinning = Rover(terrain=slope(25.0, start_x_m=-50.0), effects=effects)
     spinning.run(np.full(4, 1.0), 3.0)
-    v, omega = _quiet(spinning)
+    v, omega = _quiet(spinning, np.full(4, 1.0))
     truth = spinning.truth()
     assert abs(truth.x_m) < 0.05 and np.all(np.abs(v) < 0.01)
     assert np.all(truth.slip > 0.95) and np.all(truth.omega_rad_s > 2.0)
@@ -263,7 +259,7 @@ def test_a_stalled_rover_with_the_effects_does_not_chatter(effects):
     # standstill speed, smoothly, as the plain rover does.
     held = Rover(terrain=slope(4.0, start_x_m=-50.0), effects=effects)
     held.run(np.zeros(4), 3.0)
-    v, omega = _quiet(held)
+    v, omega = _quiet(held, np.zeros(4))
     assert np.all(np.abs(v) < 2e-3) and np.all(np.abs(omega) < 0.05)
     assert np.max(np.abs(np.diff(v))) < 1e-6
     assert np.max(np.abs(np.diff(omega, axis=0))) < 1e-5
@@ -294,7 +290,7 @@ def test_the_plant_builds_a_model_files_physical_part(tmp_path):
     model.save(path)
     loaded = load_plant_model(path)
     assert loaded.effects == (("grouser", 0.02), ("bulldozing", 2e5))
-    rover = build_rover("flat", "bogie", 1e-3, loaded)
+    rover = build_rover({"kind": "flat"}, "bogie", 1e-3, loaded)
     assert rover.effects == loaded.effects
     assert "grouser=0.02" in describe_model(loaded, path) and str(path) in describe_model(
         loaded, path)
@@ -321,19 +317,4 @@ def test_a_model_file_the_plant_cannot_run_is_one_sentence(tmp_path, case):
         load_plant_model(path)
     message = str(info.value)
     assert "\n" not in message and message.startswith(str(path))
-    assert math.isfinite(len(message))
 
-
-if __name__ == "__main__":
-    import subprocess
-    import sys
-
-    commit = subprocess.run(["git", "rev-parse", "--short", "HEAD"], capture_output=True,
-                            text=True, check=True).stdout.strip()
-    note = sys.argv[1] if len(sys.argv) > 1 else "working tree"
-    LATEST.write_text(json.dumps({
-        "recorded_with": {"machine": platform.machine(), "python": platform.python_version(),
-                          "numpy": np.__version__, "numba": numba.__version__,
-                          "code": f"git {commit}: {note}"},
-        **_reference_runs()}) + "\n")
-    print(f"wrote {LATEST}")

@@ -1,0 +1,139 @@
+"""One run of the host station: where the boards are, open the link, run, summarise.
+
+`LinkSpec` says where the boards are (a serial port at a baud rate, or a CAN bus);
+`link_from_ready` reads it from an emulator's ready file, which `wait_for_ready_file`
+waits for. `run_station` opens the link, runs a `Station` with a `Recorder` writing the
+CSV log, and returns the station's summary. User errors are `SessionError`, one sentence
+each; the command line shows them as they are.
+"""
+
+from __future__ import annotations
+
+import json
+import time
+from dataclasses import dataclass, field, replace
+from pathlib import Path
+
+from rover_hil.link.base import LinkError, MessageLink
+from rover_hil.link.can_config import CanConfig
+
+from .recorder import Recorder
+from .station import Station, StationConfig, StationError
+
+
+class SessionError(Exception):
+    """A run that cannot start or finish; one sentence for the user."""
+
+
+@dataclass(frozen=True)
+class LinkSpec:
+    """Where the boards are: a serial port at a baud rate, or a CAN bus."""
+
+    kind: str = "serial"  # or "can"
+    port: str | None = None
+    baud: int = 115_200
+    can: CanConfig = field(default_factory=CanConfig)
+
+    def open(self) -> MessageLink:
+        """The host's link; `LinkError` with one sentence if it cannot open."""
+        if self.kind == "can":
+            from rover_hil.link.can import HOST, open_can
+
+            return open_can(self.can, side=HOST)
+        from rover_hil.link.serial import open_serial
+
+        return open_serial(self.port, self.baud)
+
+
+def wait_for_ready_file(path: Path, timeout_s: float) -> dict:
+    """The JSON an emulator writes once it accepts bytes; waits for it to appear."""
+    deadline = time.monotonic() + timeout_s
+    while True:
+        try:
+            info = json.loads(Path(path).read_text())
+            if isinstance(info, dict) and isinstance(info.get("port"), str):
+                return info
+            raise SessionError(f"{path} is not an emulator's ready file (no port in it)")
+        except FileNotFoundError:
+            pass
+        except (json.JSONDecodeError, UnicodeDecodeError):
+            raise SessionError(f"{path} is not an emulator's ready file (not JSON)") from None
+        except OSError as exc:
+            raise SessionError(f"cannot read {path}: {exc.strerror}") from None
+        if time.monotonic() > deadline:
+            raise SessionError(f"no emulator wrote {path} within {timeout_s:g} s")
+        time.sleep(0.005)
+
+
+def link_from_ready(info: dict, kind: str | None = None, *, baud: int | None = None,
+                    can: CanConfig | None = None) -> LinkSpec:
+    """The link an emulator's ready file describes; explicit values win."""
+    kind = kind or info.get("link", "serial")
+    if kind != info.get("link", "serial"):
+        raise SessionError(f"the emulator's ready file is for a {info.get('link', 'serial')} "
+                           f"link, not {kind}")
+    if kind == "serial":
+        return LinkSpec("serial", info["port"], baud or info.get("baud") or 115_200)
+    given = can or CanConfig()
+    options = {**info.get("can_options", {}), **given.options}
+    return LinkSpec("can", can=replace(
+        given, interface=given.interface or info["can_interface"],
+        channel=given.channel or info["can_channel"], bitrate=given.bitrate or info["can_bitrate"],
+        node=info.get("can_node", given.node), options=options))
+
+
+def _open_log(path: Path | None):
+    if path is None:
+        return None
+    try:
+        return open(path, "w", newline="", buffering=1 << 16)  # noqa: SIM115 - closed by the caller
+    except OSError as exc:
+        raise SessionError(f"cannot write the log {path}: {exc.strerror}") from None
+
+
+def diagnostic_names(controller) -> tuple[str, ...]:
+    """The names a controller reports after ``reset()``: the log's ``diag_*`` columns."""
+    controller.reset()
+    return tuple(controller.diagnostics())
+
+
+def run_station(link: LinkSpec, *, controller, duration_s: float, log_path: Path | None = None,
+                station_config: StationConfig | None = None, progress=None) -> dict:
+    """Open the link, run the station for ``duration_s`` of board time, return its summary.
+    A Ctrl-C stops the run with zero duties: ``stopped_by`` is then ``"interrupted"``."""
+    try:
+        opened = link.open()
+    except LinkError as exc:
+        raise SessionError(str(exc)) from None
+    try:
+        log = _open_log(log_path)
+        try:
+            recorder = Recorder(log, diagnostic_names=diagnostic_names(controller))
+            station = Station(opened, controller, recorder, station_config or StationConfig(),
+                              progress=progress)
+            try:
+                station.connect()
+                summary = station.run(duration_s)
+            except StationError as exc:
+                raise SessionError(str(exc)) from None
+            except KeyboardInterrupt:
+                station.abort()
+                summary = station.summary()
+                summary["stopped_by"] = "interrupted"
+            finally:
+                recorder.received(opened.drain())
+                recorder.close()
+        finally:
+            if log is not None:
+                log.close()
+    finally:
+        opened.close()
+    if log_path is not None:
+        summary["log"] = str(log_path)
+    if link.kind == "can" and link.can.log:
+        summary["can_log"] = str(link.can.log)
+    return summary
+
+
+__all__ = ["LinkSpec", "SessionError", "diagnostic_names", "link_from_ready", "run_station",
+           "wait_for_ready_file"]

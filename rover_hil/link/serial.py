@@ -1,0 +1,206 @@
+"""`SerialLink`: the protocol's COBS frames over a byte `Port` (RS-232C, a pty, a TCP
+serial server, memory).
+
+The one place where serial framing happens above the protocol: `protocol.encode_message`
+out, `protocol.FrameDecoder` in. `open_serial` opens any pyserial device or URL
+(``/dev/ttyUSB0``, ``/dev/pts/N``, ``socket://host:port``, ``rfc2217://``, ``spy://``,
+``loop://``), so a real board is a different port and nothing else.
+
+The emulated boards' link can pace its bytes at the baud rate (`rover_hil.link.pacing`)
+and, on a pty, mimic a host at the wrong baud rate (`rover_hil.link.uart`); a real UART
+does both by itself.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from collections.abc import Mapping
+
+from protocol import COUNTERS, Frame, FrameDecoder, FrameError, encode_message
+
+from .base import LinkError, LinkTimeout, MessageLink, Port, Received
+from .pacing import LinePacer
+from .serial_port import SerialPort
+from .uart import BaudMismatch
+
+READ_SIZE = 4096
+# A bare delimiter flushes a receiver's half-received garbage (see protocol/SPEC.md).
+IDLE = b"\x00"
+# The decoder's counters that are errors (one error row each in a host's log).
+ERROR_COUNTERS = tuple(c for c in COUNTERS
+                       if c not in ("frames_ok", "joined_mid_frame", "bytes_discarded"))
+
+
+class SerialLink(MessageLink):
+    """Messages over ``port``. ``pacer`` paces both directions (the emulated boards on a
+    pty); ``line`` mimics a host at another baud rate; ``drop_on_timeout`` counts a write
+    nobody drains as lost (the boards: bytes on an unplugged wire are gone) instead of
+    raising `LinkTimeout` (a host must know)."""
+
+    kind = "serial"
+
+    def __init__(self, port: Port, *, pacer: LinePacer | None = None,
+                 line: BaudMismatch | None = None, drop_on_timeout: bool = False,
+                 clock=time.monotonic):
+        self.port = port
+        self.name = port.name
+        self.pacer = pacer
+        self.line = line
+        self.drop_on_timeout = drop_on_timeout
+        self._clock = clock
+        self.decoder = FrameDecoder()
+        self._seq = 0
+        self.frames_tx = 0
+        self.bytes_tx = 0
+        self.bytes_rx = 0
+        self.good_bytes_rx = 0
+        self.write_drops = 0
+
+    @property
+    def next_seq(self) -> int:
+        return self._seq
+
+    # ---- out ------------------------------------------------------------------------------
+
+    def send(self, name: str, fields: Mapping[str, float | int], *,
+             at: float | None = None) -> Frame:
+        frame = encode_message(name, fields, self._seq)
+        self._seq = (self._seq + 1) & 0xFFFF
+        self.frames_tx += 1
+        self.bytes_tx += len(frame.raw)
+        self._out(frame.raw, at)
+        return frame
+
+    def wake(self) -> None:
+        self.bytes_tx += len(IDLE)
+        self._out(IDLE, None)
+
+    def _out(self, data: bytes, at: float | None) -> None:
+        if self.line is not None or self.pacer is not None:
+            now = self._clock()
+            if self.line is not None:
+                data = self.line.outgoing(data, now)
+            if self.pacer is not None:
+                self.pacer.push_tx(data, now if at is None else at)
+                return
+        self._write(data)
+
+    def _write(self, data: bytes) -> None:
+        try:
+            self.port.write(data)
+        except LinkTimeout:
+            if not self.drop_on_timeout:
+                raise
+            self.write_drops += 1
+
+    # ---- in -------------------------------------------------------------------------------
+
+    def poll(self, timeout_s: float) -> list[Received]:
+        clock, pacer = self._clock, self.pacer
+        now = clock()
+        if pacer is None:
+            data = self._read(timeout_s)
+            return self._decode(data, clock()) if data else []
+        deadline = now + timeout_s
+        while True:
+            due = pacer.due_tx(now)
+            if due:
+                self._write(due)
+            arrived = pacer.due_rx(now)
+            if arrived:
+                return arrived
+            wait = min(deadline, pacer.next_deadline()) - now
+            if now >= deadline:
+                return []
+            if pacer.has_room:
+                data = self._read(max(wait, 0.0))
+                now = clock()
+                if data:
+                    ends: list[int] = []
+                    items = self.decoder.receive(data, ends)
+                    self._count(items)
+                    pacer.push_rx(items, ends, len(data), now)
+            else:  # back-pressure: what the sender writes waits in its own buffers
+                time.sleep(max(wait, 0.0))
+                now = clock()
+
+    def _read(self, timeout_s: float) -> bytes:
+        data = self.port.read(READ_SIZE, timeout_s)
+        if self.line is not None:
+            data = self.line.incoming(data, self._clock())
+        self.bytes_rx += len(data)
+        return data
+
+    def _decode(self, data: bytes, now: float) -> list[Received]:
+        items = self.decoder.receive(data)
+        self._count(items)
+        return [(now, item) for item in items]
+
+    def _count(self, items) -> None:
+        for item in items:
+            if type(item) is Frame:
+                self.good_bytes_rx += len(item.raw)
+
+    def flush_input(self) -> None:
+        self.port.reset_input()
+        self.decoder.join_stream()
+
+    def drain(self) -> list[Received]:
+        run = self.decoder.discard_run
+        if not run:
+            return []
+        self.decoder.discard_run = 0
+        return [(self._clock(), FrameError("discarded", "the rest of an oversize run",
+                                           discarded=run))]
+
+    # ---- accounting -----------------------------------------------------------------------
+
+    def counters(self) -> dict:
+        d = self.decoder
+        counts = {
+            "frames_rx": d.frames_ok,
+            "frames_tx": self.frames_tx,
+            "bytes_rx": self.bytes_rx,
+            "bytes_tx": self.bytes_tx,
+            **{name: getattr(d, name) for name in COUNTERS if name != "frames_ok"},
+            "bytes_idle": self.bytes_rx - self.good_bytes_rx - d.bytes_discarded - d.buffered_bytes,
+            "bytes_buffered": d.buffered_bytes,
+        }
+        if self.drop_on_timeout:
+            counts["write_drops"] = self.write_drops
+        if self.pacer is not None:
+            counts["tx_frames_dropped"] = self.pacer.frames_dropped
+        if self.line is not None:
+            counts["host_baud"] = self.line.host_baud
+            counts["baud_mismatch_bytes"] = self.line.mismatched_bytes
+        dropped = getattr(self.port, "dropped_bytes", None)
+        if dropped is not None:
+            counts["port_bytes_dropped"] = dropped
+        return counts
+
+    def silence_reason(self, waited_s: float) -> str:
+        name = self.name
+        if self.bytes_rx == 0:
+            return (f"nothing answered on {name} within {waited_s:g} s: is a board, or "
+                    "`rover-hil emulate`, running on that port, at this baud rate?")
+        if self.decoder.frames_ok == 0:
+            return (f"{self.bytes_rx} bytes arrived on {name} but none formed a valid frame: "
+                    "check the baud rate (--baud) and that a rover-hil board is on that port")
+        return (f"the device on {name} sends frames but did not answer IDENTIFY_REQUEST "
+                f"within {waited_s:g} s")
+
+    def next_deadline(self) -> float:
+        return self.pacer.next_deadline() if self.pacer is not None else math.inf
+
+    def close(self) -> None:
+        self.port.close()
+
+
+def open_serial(port: str, baud: int = 115_200, **kwargs) -> SerialLink:
+    """A host's link to the boards on ``port`` (a device path or a pyserial URL); raises
+    `LinkError` with one sentence if it cannot open."""
+    return SerialLink(SerialPort(port, baud, **kwargs))
+
+
+__all__ = ["ERROR_COUNTERS", "IDLE", "LinkError", "SerialLink", "open_serial"]

@@ -1,0 +1,79 @@
+"""The plant as its own OS process, behind the emulated boards.
+
+    python -m rover_hil.plant [--terrain SPEC] [--suspension bogie|rigid] [--dt S]
+        [--truth-log PATH] [--model MODEL.json]
+
+``--terrain`` is a terrain spec: a JSON object (``{"kind": "slope", "angle_deg": 4.3}``,
+see `rover_hil.plant.terrain`) or a short form (``flat``, ``slope:4.3:1.1``). The boards
+start this process and talk to it over its stdin and stdout (`rover_hil.plant.channel`);
+its stdin is its lifeline: when the boards exit, however they exit, the pipe closes and
+the plant ends too.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import signal
+import sys
+
+from .channel import PlantProtocolError
+from .terrain import TerrainError, parse_terrain
+
+
+def _terrain_spec(text: str) -> dict:
+    if text.lstrip().startswith("{"):
+        try:
+            return json.loads(text)
+        except json.JSONDecodeError as exc:
+            raise TerrainError(f"terrain spec {text!r} is not valid JSON ({exc.msg})") from None
+    return parse_terrain(text)
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(prog="python -m rover_hil.plant",
+                                     description="The rover plant, served over stdin/stdout.")
+    parser.add_argument("--terrain", default="flat", help="terrain spec: JSON or a short form")
+    parser.add_argument("--suspension", default="bogie", choices=("bogie", "rigid"))
+    parser.add_argument("--dt", type=float, default=1e-3, help="plant step, s")
+    parser.add_argument("--truth-log", default=None, help="ground-truth CSV file")
+    parser.add_argument("--model", default=None,
+                        help="wheel model (model.json from rover-hil discrepancy --out)")
+    args = parser.parse_args(argv)
+    # Ctrl-C in a terminal reaches the whole process group: the boards stop the plant
+    # themselves (end of file on stdin), so the plant must outlive the signal to flush.
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    signal.signal(signal.SIGTERM, lambda *_: sys.exit(0))
+    in_fd, out_fd = sys.stdin.fileno(), sys.stdout.fileno()
+    # Nothing else may write to the channel: stray prints would corrupt it.
+    sys.stdout = sys.stderr
+    from rover_hil.wheel.errors import ModelFileError
+
+    from .build import build_rover, load_plant_model
+    from .server import PlantServer, serve
+
+    if not 1e-5 <= args.dt <= 0.1:
+        print(f"plant: --dt {args.dt} s is outside [1e-5, 0.1]", file=sys.stderr)
+        return 2
+    try:
+        model = None if args.model is None else load_plant_model(args.model)
+        rover = build_rover(_terrain_spec(args.terrain), args.suspension, args.dt, model)
+    except (ModelFileError, TerrainError, ValueError) as exc:
+        print(f"plant: {exc}", file=sys.stderr)
+        return 2
+    truth = None
+    try:
+        if args.truth_log:
+            truth = open(args.truth_log, "w", buffering=1 << 16)  # noqa: SIM115
+        serve(PlantServer(rover, truth), in_fd, out_fd)
+    except (OSError, PlantProtocolError) as exc:
+        print(f"plant: {exc}", file=sys.stderr)
+        return 1
+    finally:
+        if truth is not None:
+            truth.close()
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,133 @@
+"""The boards ↔ plant contract: fixed binary structs over the plant process's stdin/stdout.
+
+The boards (``firmware_sim``) talk to the plant the way real boards talk to their motor
+drivers and sensors: they set PWM duties and steering set-points and read back
+sensor-level quantities. One request per control period: a board's PWM output changes
+every PWM update while a duty slews (1 ms), so the request carries the period's duty
+segments, each held for its number of plant steps, and the plant answers once, after the
+last. Nothing else crosses: the host link never reaches the plant, and the plant's ground
+truth goes to its truth log only.
+
+All little-endian, fixed size per part, no framing needed on a pipe:
+
+- On start-up, once the physics is compiled and ready, the plant writes one ``HELLO``:
+  magic ``b"RHP2"``, plant step ``dt_s`` (f64), motor current limit (f64, A).
+- A request is ``REQUEST`` (op u8, number of segments u16, steering set-point[4] f64, rad)
+  followed by that many ``SEGMENT`` (n_steps u32, duty[4] f64 in [−1, 1]). ``OP_STEP``
+  runs the segments in order (a lone segment of 0 steps samples without advancing) and is
+  answered by one ``RESPONSE``; ``OP_QUIT`` (no segments), or end of file on stdin, ends
+  the process cleanly.
+- ``RESPONSE`` (`PlantSample`): plant time, total steps, per wheel the rotation angle,
+  angular velocity, steering angle, motor current and a current-limited flag; the body's
+  specific force and angular rate in body axes; pitch and roll; the true travel velocity
+  (what the paper's external velocity sensor measures).
+
+Body axes: x forward, y left, z up; rates right-handed about them. Pitch is positive nose
+up, roll positive left side up, so a nose-up pitch rate is a negative rate about y. The
+plant is planar (no yaw, no pitch dynamics beyond the terrain): the angular rates are the
+change of pitch and roll over the request's last segment, the stretch of constant inputs
+that ends at the sample.
+
+This module is all the boards import of the plant: they start it as a child process
+(``python -m rover_hil.plant``) and never load its physics.
+"""
+
+from __future__ import annotations
+
+import math
+import struct
+from collections.abc import Sequence
+
+MAGIC = b"RHP2"
+HELLO = struct.Struct("<4sdd")
+REQUEST = struct.Struct("<BH4d")
+SEGMENT = struct.Struct("<I4d")
+OP_STEP = 1
+OP_QUIT = 2
+MAX_SEGMENTS = 4096
+MAX_STEPS_PER_REQUEST = 600_000  # ten minutes of 1 kHz steps: a catch-up, not a runaway
+
+RESPONSE = struct.Struct("<dQ4d4d4d4d4B3d3dddd")
+RESPONSE_SIZE = RESPONSE.size
+
+# (n_steps, four duties): what a board's PWM output holds for that many plant steps.
+Segment = tuple[int, Sequence[float]]
+
+
+class PlantProtocolError(RuntimeError):
+    """The other end of the channel sent something that is not a plant request."""
+
+
+class PlantSample:
+    """One RESPONSE, decoded: tuples of floats (wheel order fl, fr, rl, rr; axes x, y, z)."""
+
+    __slots__ = ("time_s", "steps", "wheel_angle_rad", "omega_rad_s", "steering_rad",
+                 "current_A", "current_limited", "specific_force_m_s2", "angular_rate_rad_s",
+                 "pitch_rad", "roll_rad", "velocity_m_s")
+
+    def __init__(self, data: bytes):
+        v = RESPONSE.unpack(data)
+        self.time_s, self.steps = v[0], v[1]
+        self.wheel_angle_rad = v[2:6]
+        self.omega_rad_s = v[6:10]
+        self.steering_rad = v[10:14]
+        self.current_A = v[14:18]
+        self.current_limited = tuple(bool(flag) for flag in v[18:22])
+        self.specific_force_m_s2 = v[22:25]
+        self.angular_rate_rad_s = v[25:28]
+        self.pitch_rad, self.roll_rad, self.velocity_m_s = v[28], v[29], v[30]
+
+
+def pack_step(segments: Sequence[Segment], steering_rad: Sequence[float]) -> bytes:
+    """One OP_STEP request."""
+    s0, s1, s2, s3 = steering_rad
+    parts = [REQUEST.pack(OP_STEP, len(segments), s0, s1, s2, s3)]
+    for n_steps, (d0, d1, d2, d3) in segments:
+        parts.append(SEGMENT.pack(n_steps, d0, d1, d2, d3))
+    return b"".join(parts)
+
+
+def pack_quit() -> bytes:
+    return REQUEST.pack(OP_QUIT, 0, 0.0, 0.0, 0.0, 0.0)
+
+
+def check_step(segments: Sequence[Segment], steering_rad: Sequence[float]) -> int:
+    """The request's total steps; `PlantProtocolError` for one no board can send."""
+    if not 1 <= len(segments) <= MAX_SEGMENTS:
+        raise PlantProtocolError(f"{len(segments)} segments outside [1, {MAX_SEGMENTS}]")
+    if not all(map(math.isfinite, steering_rad)):
+        raise PlantProtocolError("non-finite steering set-point")
+    total = 0
+    for n_steps, duty in segments:
+        if not all(-1.0 <= d <= 1.0 for d in duty):  # also refuses NaN
+            raise PlantProtocolError(f"duty {tuple(duty)} outside [-1, 1]")
+        total += n_steps
+    if total > MAX_STEPS_PER_REQUEST:
+        raise PlantProtocolError(f"{total} steps in one request, more than "
+                                 f"{MAX_STEPS_PER_REQUEST}")
+    return total
+
+
+def requests(segments: Sequence[Segment]) -> list[list[Segment]]:
+    """``segments`` cut into requests the plant takes: at most MAX_SEGMENTS segments and
+    MAX_STEPS_PER_REQUEST steps each (a long segment is split)."""
+    out: list[list[Segment]] = [[]]
+    steps = 0
+    for n_steps, duty in segments:
+        while True:
+            room = MAX_STEPS_PER_REQUEST - steps
+            if len(out[-1]) == MAX_SEGMENTS or (room == 0 and n_steps > 0):
+                out.append([])
+                steps, room = 0, MAX_STEPS_PER_REQUEST
+            take = min(n_steps, room)
+            out[-1].append((take, duty))
+            steps += take
+            n_steps -= take
+            if n_steps == 0:
+                break
+    return out
+
+
+__all__ = ["HELLO", "MAGIC", "MAX_SEGMENTS", "MAX_STEPS_PER_REQUEST", "OP_QUIT", "OP_STEP",
+           "REQUEST", "RESPONSE", "RESPONSE_SIZE", "SEGMENT", "PlantProtocolError",
+           "PlantSample", "Segment", "check_step", "pack_quit", "pack_step", "requests"]

@@ -1,0 +1,123 @@
+"""One scenario over the real harness: the emulated boards and their plant in a child
+process (``python -m rover_hil emulate``), the host station in this one, over a pty (or
+an emulated SLCAN adapter), in lockstep.
+
+`start_emulator` starts the boards and waits for their ready file, `stop_emulator` stops
+them and checks that their plant went with them, `run_scenario` does one controller on one
+scenario and adds the ground truth's metrics to the station's summary. Errors are
+`RunError`, one sentence each.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+from rover_hil.host.session import SessionError, link_from_ready, run_station
+from rover_hil.host.station import StationConfig
+from rover_hil.link.can_config import CanConfig
+
+START_TIMEOUT_S = 300.0  # the first start on a machine compiles the plant
+
+
+class RunError(Exception):
+    """A run that could not start or finish; one sentence for the user."""
+
+
+def process_gone(pid: int) -> bool:
+    """Whether ``pid`` has exited (a zombie nobody reaped yet has exited all the same)."""
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return True
+    except PermissionError:
+        return False
+    try:
+        return Path(f"/proc/{pid}/stat").read_text().split(") ")[1].startswith("Z")
+    except (OSError, IndexError):
+        return True
+
+
+def start_emulator(out_dir: Path, *, terrain: str, seed: int, pace: bool = False,
+                   lockstep: bool = True, extra: tuple[str, ...] = (),
+                   timeout_s: float = START_TIMEOUT_S, link: str = "serial"):
+    """Start ``rover-hil emulate`` on a new pty (serial) or with an emulated SLCAN adapter
+    on one (CAN), its logs and truth in ``out_dir``; wait until it is ready. Returns the
+    process and its ready file's contents."""
+    ready = out_dir / "emulator-ready.json"
+    with contextlib.suppress(FileNotFoundError):
+        ready.unlink()
+    where = ["--pty"] if link == "serial" else ["--link", "can"]
+    command = [sys.executable, "-m", "rover_hil", "emulate", *where,
+               "--pace" if pace else "--no-pace", "--lockstep" if lockstep else "--realtime",
+               "--terrain", terrain, "--seed", str(seed), "--truth-log", str(out_dir / "truth.csv"),
+               "--ready-file", str(ready), "--stats-file", str(out_dir / "board-stats.json"), *extra]
+    with open(out_dir / "emulator.log", "w") as console:
+        process = subprocess.Popen(command, stdout=console, stderr=subprocess.STDOUT,
+                                   stdin=subprocess.DEVNULL)
+    deadline = time.monotonic() + timeout_s
+    while not ready.exists():
+        if process.poll() is not None:
+            lines = (out_dir / "emulator.log").read_text().strip().splitlines()
+            raise RunError(f"the emulator exited during start-up: "
+                           f"{lines[-1] if lines else 'no message'}")
+        if time.monotonic() > deadline:
+            stop_emulator(process, None)
+            raise RunError(f"the emulator did not become ready within {timeout_s:g} s")
+        time.sleep(0.005)
+    return process, json.loads(ready.read_text())
+
+
+def stop_emulator(process, info: dict | None, timeout_s: float = 15.0) -> list[int]:
+    """SIGTERM the emulator, reap it, and return the pids still alive (should be none)."""
+    if process.poll() is None:
+        process.send_signal(signal.SIGTERM)
+        try:
+            process.wait(timeout_s)
+        except subprocess.TimeoutExpired:
+            process.kill()
+            process.wait()
+    left = []
+    if info is not None and not process_gone(info["plant_pid"]):
+        left.append(info["plant_pid"])
+        with contextlib.suppress(ProcessLookupError):
+            os.kill(info["plant_pid"], signal.SIGKILL)
+    return left
+
+
+def run_scenario(out_dir: Path, scenario, controller, *, seed: int, pace: bool = False,
+                 link: str = "serial", progress=None) -> dict:
+    """``controller`` on ``scenario``: boards and station in separate processes, in lockstep.
+    Writes ``link.csv``, ``truth.csv`` (and ``can.log`` over CAN) into ``out_dir``; returns
+    the station's summary with the truth metrics under ``truth``."""
+    from rover_hil.reports.traction import load_truth, run_metrics
+
+    out_dir.mkdir(parents=True, exist_ok=True)
+    process, info = start_emulator(out_dir, terrain=scenario.source_arg, seed=seed, pace=pace,
+                                   link=link)
+    try:
+        # The watchdog is generous: a run is about traction, not about a loaded machine.
+        can = CanConfig(log=str(out_dir / "can.log")) if link == "can" else None
+        summary = run_station(link_from_ready(info, can=can), controller=controller,
+                              duration_s=scenario.duration_s, log_path=out_dir / "link.csv",
+                              station_config=StationConfig(watchdog_timeout_s=2.0),
+                              progress=progress)
+    except SessionError as exc:
+        raise RunError(str(exc)) from None
+    finally:
+        orphans = stop_emulator(process, info)
+    if orphans:
+        raise RunError(f"the plant process {orphans} outlived the emulator (killed now)")
+    if summary["stopped_by"].startswith("fault"):
+        raise RunError(f"the board reported a fault ({summary['fault']['fault_flags']})")
+    summary["truth"] = run_metrics(load_truth(out_dir / "truth.csv"))
+    return summary
+
+
+__all__ = ["RunError", "process_gone", "run_scenario", "start_emulator", "stop_emulator"]
