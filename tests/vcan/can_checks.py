@@ -39,6 +39,7 @@ from pathlib import Path
 
 CHANNEL = "vcan0"
 INTERFACE = "socketcan"
+TERRAIN = "flat"  # the emulator's --terrain, and the plant that `warm` compiles
 REPO_ROOT = Path(__file__).resolve().parents[2]
 DBC = REPO_ROOT / "protocol" / "rover.dbc"
 START_TIMEOUT_S = 600.0  # the plant's start-up: minutes if the guest has to compile it
@@ -60,14 +61,17 @@ def warm() -> dict:
     same command line and environment) and step it once: every kernel it compiles on
     start-up and on a step is then in the cache."""
     from firmware_sim.plant_link import PlantLink
+    from rover_hil.scenarios import resolve_terrain
 
     started = time.perf_counter()
-    plant = PlantLink(terrain="flat", suspension="bogie")
+    # The terrain spec as the emulator makes it of its --terrain.
+    plant = PlantLink(terrain=resolve_terrain(TERRAIN), suspension="bogie")
     try:
         plant.wait_ready(START_TIMEOUT_S)
         ready = time.perf_counter()
-        plant.step(10, (0.3,) * 4, (0.0,) * 4)
-        plant.step(1, (0.0,) * 4, (0.0,) * 4)
+        # (steps, duties) segments, then the steering set-points.
+        plant.step([(10, (0.3,) * 4)], (0.0,) * 4)
+        plant.step([(1, (0.0,) * 4)], (0.0,) * 4)
     finally:
         plant.close()
     done = time.perf_counter()
@@ -369,22 +373,25 @@ def watchdog(timeout_s: float, silence_s: float) -> dict:
     from rover_hil.host.control import ConstantDuty
     from rover_hil.host.recorder import Recorder
     from rover_hil.host.station import Station, StationConfig
-    from rover_hil.transport.can_bus import CanTransport, resolve_can_config
+    from rover_hil.link.can import open_can
+    from rover_hil.link.can_config import CanConfig
 
     report: dict = {"timeout_s": timeout_s}
     started = time.monotonic()
-    transport = CanTransport.open(resolve_can_config(INTERFACE, CHANNEL))
+    bus = CanConfig(interface=INTERFACE, channel=CHANNEL)
+    link = open_can(bus)
+    # When the host last put frames on the bus: the silence starts there.
     last_write = [0.0]
-    write = transport.write
+    write = link.port.write
 
     def timed_write(frames) -> None:
         write(frames)
         last_write[0] = time.monotonic()
 
-    transport.write = timed_write
+    link.port.write = timed_write
     try:
-        recorder = Recorder(None, wire_format=transport.wire_format)
-        station = Station(transport, ConstantDuty(0.3), recorder,
+        recorder = Recorder(None)
+        station = Station(link, ConstantDuty(0.3), recorder,
                           StationConfig(watchdog_timeout_s=timeout_s, reply_timeout_s=3.0, give_up_s=30.0))
         station.connect()
         summary = station.run(duration_s=0.3)
@@ -397,7 +404,7 @@ def watchdog(timeout_s: float, silence_s: float) -> dict:
         fault_at = None
         deadline = silent_from + silence_s
         while (now := time.monotonic()) < deadline:
-            for message in recorder.receive(transport.read(256, min(0.05, deadline - now))):
+            for message in recorder.received(link.poll(min(0.05, deadline - now))):
                 received.append((time.monotonic(), message))
                 if message.msg_type == "FAULT" and fault_at is None:
                     fault_at = received[-1][0]
@@ -420,14 +427,15 @@ def watchdog(timeout_s: float, silence_s: float) -> dict:
                 "after_silence_s": round(fault_at - silent_from, 3),
             }
         # Latched: a command is refused until a host configures again.
-        seq = station.seq
         fields = {"cycle": station.cycle + 1, **{f"duty_{w}": 0.3 for w in WHEELS},
                   **{f"steer_setpoint_{w}_rad": 0.0 for w in WHEELS}}
-        transport.write(transport.wire_format.encode("SET_DUTY", fields, seq))
+        sent = link.send("SET_DUTY", fields)
+        recorder.sent(sent)
+        seq = sent.seq
         reply = None
         until = time.monotonic() + 30.0
         while reply is None and time.monotonic() < until:
-            for message in recorder.receive(transport.read(256, 0.05)):
+            for message in recorder.received(link.poll(0.05)):
                 if message.msg_type in ("NACK", "TELEMETRY", "FAULT"):
                     reply = message
                     break
@@ -437,15 +445,15 @@ def watchdog(timeout_s: float, silence_s: float) -> dict:
             and reply.fields["error_code"] == ErrorCode.BAD_STATE,
         }
     finally:
-        transport.close()
+        link.close()
 
     # A new host connecting: its CONFIGURE clears the fault. Watchdog off, so that its
     # leaving trips nothing.
-    transport = CanTransport.open(resolve_can_config(INTERFACE, CHANNEL))
+    link = open_can(bus)
     try:
         log = io.StringIO()
-        recorder = Recorder(log, wire_format=transport.wire_format)
-        station = Station(transport, ConstantDuty(0.3), recorder,
+        recorder = Recorder(log)
+        station = Station(link, ConstantDuty(0.3), recorder,
                           StationConfig(watchdog_timeout_s=0.0, reply_timeout_s=3.0, give_up_s=30.0))
         station.connect()
         summary = station.run(duration_s=0.1)
@@ -459,7 +467,7 @@ def watchdog(timeout_s: float, silence_s: float) -> dict:
             "watchdog_status": any(s & DriverStatus.WATCHDOG for s in status),
         }
     finally:
-        transport.close()
+        link.close()
     report["wall_s"] = round(time.monotonic() - started, 3)
     return report
 
@@ -529,7 +537,7 @@ def run_all(duration_s: float, watchdog_s: float) -> tuple[dict, list[str]]:
                        "cpu_name": os.environ.get("NUMBA_CPU_NAME"), "files_before": len(cache_before)}
     emulator_out = folder / "emulator.out"
     command = [python, "-m", "rover_hil", "emulate", "--link", "can", "--can-interface", INTERFACE,
-               "--can-channel", CHANNEL, "--lockstep", "--terrain", "flat", "--seed", "0",
+               "--can-channel", CHANNEL, "--lockstep", "--terrain", TERRAIN, "--seed", "0",
                "--ready-file", str(ready_file), "--truth-log", str(folder / "truth.csv"),
                "--stats-file", str(stats_file), "--can-log", str(folder / "boards.log")]
     emulator = loop = None

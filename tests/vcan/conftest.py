@@ -2,18 +2,27 @@
 
 Tests marked ``vcan`` need a Linux kernel with vcan. Where this machine has a ``vcan0``
 (``sudo modprobe vcan && sudo ip link add vcan0 type vcan && sudo ip link set up vcan0``) they
-run natively; elsewhere in a QEMU (TCG) guest built from Debian packages (tests/vcan/vm.py).
+run natively; elsewhere in a QEMU (TCG) guest built from Debian packages (tools/vcan_vm/vm.py).
 They fail, not skip, when neither is possible: CI must run them. ROVER_HIL_SKIP_VCAN=1 skips
 them on purpose; ROVER_HIL_VCAN=vm|native forces where they run.
+
+The runner is a command-line tool outside any package: this conftest puts its folder on
+``sys.path``, so that it and the test modules here import it as ``vm``.
 """
 
 from __future__ import annotations
 
 import os
+import sys
+from pathlib import Path
 
 import pytest
 
-from tests.vcan.vm import QEMU_APT_PACKAGE, VcanRunner, VcanVMError
+VM_DIR = Path(__file__).resolve().parents[2] / "tools" / "vcan_vm"
+if str(VM_DIR) not in sys.path:
+    sys.path.insert(0, str(VM_DIR))
+
+from vm import QEMU_APT_PACKAGE, VcanRunner, VcanVMError  # noqa: E402
 
 SKIP_VARIABLE = "ROVER_HIL_SKIP_VCAN"
 

@@ -15,8 +15,7 @@ import subprocess
 import sys
 
 import pytest
-
-from tests.vcan.vm import BUILD_DIR, REPO_ROOT, Job
+from vm import BUILD_DIR, REPO_ROOT, Job  # tools/vcan_vm/vm.py: conftest.py puts it on sys.path
 
 pytestmark = pytest.mark.vcan
 
@@ -159,9 +158,9 @@ def test_the_boards_stats_count_one_watchdog_trip(report):
     assert stats["link"] == "can"
     assert stats["board"]["watchdog_trips"] == 1, stats["board"]
     assert stats["board"]["faults_tx"] == 1, stats["board"]
-    assert stats["write_drops"] == 0, stats
+    assert stats["board"]["write_drops"] == 0, stats["board"]
     for name in ("incomplete_messages", "stray_segments", "length_errors", "foreign_frames"):
-        assert stats["can"][name] == 0, (name, stats["can"])
+        assert stats["board"][name] == 0, (name, stats["board"])
     assert report["plant_gone"]
 
 

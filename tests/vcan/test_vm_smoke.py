@@ -13,8 +13,7 @@ import os
 from pathlib import Path
 
 import pytest
-
-from tests.vcan.vm import Job, VcanVM, VcanVMError, run_natively
+from vm import Job, VcanVM, VcanVMError, run_natively  # tools/vcan_vm/vm.py: conftest.py puts it on sys.path
 
 FRAMES = 200
 TIME_LIMIT_S = 3

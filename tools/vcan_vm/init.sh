@@ -1,5 +1,5 @@
 #!/bin/busybox sh
-# PID 1 of the vcan test VM; tests/vcan/vm.py packs it into the initramfs as /init.
+# PID 1 of the vcan test VM; tools/vcan_vm/vm.py packs it into the initramfs as /init.
 #
 # It turns the guest into "this host's userland on a kernel that has vcan": the host's root
 # read-only over virtio-9p at /host, tmpfs where programs expect to write, vcan0 up. Then it

@@ -9,8 +9,10 @@ carries the jobs in and their results out; ``tools/vcan_vm/init.sh`` is the gues
 The image is built from Debian packages only (``apt-get download`` of the kernel and
 ``busybox-static``, unpacked with ``dpkg -x``) and cached under ``build/vcan-vm/``.
 
-    python -m tests.vcan.vm build [--refresh]        # or tools/vcan_vm/build.sh
-    python -m tests.vcan.vm run [--timeout S] -- 'python3 -c "import can"'
+    python tools/vcan_vm/vm.py build [--refresh]        # or tools/vcan_vm/build.sh
+    python tools/vcan_vm/vm.py run [--timeout S] -- 'python3 -c "import can"'   # or run.sh
+
+The tests import it as ``vm`` (tests/vcan/conftest.py puts this folder on ``sys.path``).
 """
 
 from __future__ import annotations
@@ -506,7 +508,7 @@ def _write_jobs(jobs: Sequence[Job], run_dir: Path, extra_env: Mapping[str, str]
         folder = run_dir / "jobs" / f"{index:03d}"
         folder.mkdir(parents=True)
         env = {**_job_env(run_dir), **extra_env, **job.env}
-        lines = [f"# job {job.name!r}, written by tests/vcan/vm.py"]
+        lines = [f"# job {job.name!r}, written by tools/vcan_vm/vm.py"]
         lines += [f"export {name}={shlex.quote(value)}" for name, value in sorted(env.items())]
         lines += ['mkdir -p "$HOME"', f"cd {shlex.quote(str(job.cwd))} || exit 125", job.command, ""]
         (folder / "run.sh").write_text("\n".join(lines))
@@ -760,7 +762,8 @@ def run_in_vcan_vm(command: str, timeout_s: float, **job_options) -> Result:
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(prog="python -m tests.vcan.vm", description=__doc__.split("\n\n")[0])
+    parser = argparse.ArgumentParser(prog="python tools/vcan_vm/vm.py",
+                                     description=__doc__.split("\n\n")[0])
     sub = parser.add_subparsers(dest="action", required=True)
     build_cmd = sub.add_parser("build", help=f"build (or reuse) the image under {BUILD_DIR}")
     build_cmd.add_argument("--refresh", action="store_true", help="download the packages apt offers now")
