@@ -39,6 +39,7 @@ from __future__ import annotations
 import csv
 import io
 import json
+import operator
 import time
 from collections import Counter
 
@@ -63,6 +64,41 @@ def log_columns(diagnostic_names=()) -> tuple[str, ...]:
             "diagnostics_extra")
 
 
+def _csv_text(value) -> str:
+    """One CSV cell as `csv.writer` writes it: str(), None empty, quoted where needed."""
+    if value is None:
+        return ""
+    text = str(value)
+    if any(c in text for c in ',"\r\n'):
+        return '"' + text.replace('"', '""') + '"'
+    return text
+
+
+class _MessageRow:
+    """The row of one kind of message, as one format string: a TELEMETRY row has some
+    seventy cells, most of them empty, written once per control period."""
+
+    def __init__(self, columns: tuple[str, ...], direction: str, name: str, with_diagnostics: bool):
+        index = {column: i for i, column in enumerate(columns)}
+        cells = [""] * len(columns)
+        cells[1], cells[2] = direction, name
+        for i in (0, 3, 5) + ((4,) if direction == "rx" else ()):
+            cells[i] = "%s"
+        fields = sorted(MESSAGES[name].field_names, key=index.__getitem__)
+        for field in fields:
+            cells[index[field]] = "%s"
+        self.diagnostics = [c[len("diag_"):] for c in columns if c.startswith("diag_")]
+        if with_diagnostics:
+            for column in (*(f"diag_{n}" for n in self.diagnostics), "diagnostics_extra"):
+                cells[index[column]] = "%s"
+        self.format = ",".join(c.replace("%", "%%") if c != "%s" else c for c in cells) + "\n"
+        if len(fields) > 1:
+            self.values = operator.itemgetter(*fields)
+        else:  # itemgetter gives a bare value for one name and needs at least one
+            self.values = lambda values, names=tuple(fields): tuple(values[n] for n in names)
+        self.with_diagnostics = with_diagnostics
+
+
 class Recorder:
     """Logs what the station receives and sends, and keeps the counts.
 
@@ -83,6 +119,7 @@ class Recorder:
         }
         self._stream = stream
         self._writer = csv.writer(stream, lineterminator="\n") if stream is not None else None
+        self._rows: dict[tuple[str, str, bool], _MessageRow] = {}
         if self._writer is not None:
             self._writer.writerow(self.columns)
         self.clock = clock
@@ -133,41 +170,49 @@ class Recorder:
         self.events[name] += 1
         self._pending.append((wall_time_s, "event", name, fields))
 
+    def _row(self, direction: str, name: str, with_diagnostics: bool) -> _MessageRow:
+        key = (direction, name, with_diagnostics)
+        row = self._rows.get(key)
+        if row is None:
+            row = self._rows[key] = _MessageRow(self.columns, direction, name, with_diagnostics)
+        return row
+
     def flush(self) -> None:
         """Write the queued rows."""
         pending, self._pending = self._pending, []
         writer = self._writer
         if writer is None:
             return
-        width = len(self.columns)
+        write = self._stream.write
         for wall_time_s, direction, item, extra in pending:
-            row: list = [""] * width
-            row[0] = wall_time_s
-            if direction is None:  # a frame the link could not decode
-                row[1], row[5], row[6] = "rx", extra, item
-            elif direction == "event":
-                row[1], row[6] = "event", item
-                if extra:
-                    for name, value in extra.items():
-                        row[self._index[name]] = value
-            else:
+            if direction == "rx":
                 frame = item
-                if direction == "rx":
-                    row[4] = extra
-                row[1], row[2], row[3], row[5] = direction, frame.msg_type, frame.seq, len(frame.raw)
-                for name, column in self._message_index[frame.msg_type]:
-                    row[column] = frame.fields[name]
-                if direction == "tx" and extra:
-                    extras = {}
-                    for name, value in extra.items():
-                        column = self._diag_index.get(name)
-                        if column is None:
-                            extras[name] = value
-                        else:
-                            row[column] = value
-                    if extras:
-                        row[-1] = json.dumps(extras, sort_keys=True)
-            writer.writerow(row)
+                row = self._row("rx", frame.msg_type, False)
+                write(row.format % (wall_time_s, frame.seq, extra, len(frame.raw),
+                                    *row.values(frame.fields)))
+            elif direction == "tx":
+                frame = item
+                row = self._row("tx", frame.msg_type, bool(extra))
+                values = (wall_time_s, frame.seq, len(frame.raw), *row.values(frame.fields))
+                if extra:
+                    values += (*(_csv_text(extra.get(name)) for name in row.diagnostics),
+                               self._extras(extra))
+                write(row.format % values)
+            else:
+                cells: list = [""] * len(self.columns)
+                cells[0] = wall_time_s
+                if direction is None:  # a frame the link could not decode
+                    cells[1], cells[5], cells[6] = "rx", extra, item
+                else:
+                    cells[1], cells[6] = "event", item
+                    for name, value in (extra or {}).items():
+                        cells[self._index[name]] = value
+                writer.writerow(cells)
+
+    def _extras(self, diagnostics: dict) -> str:
+        """The diagnostics that have no column of their own, as a JSON cell."""
+        extras = {k: v for k, v in diagnostics.items() if k not in self._diag_index}
+        return _csv_text(json.dumps(extras, sort_keys=True)) if extras else ""
 
     def close(self) -> None:
         self.flush()
