@@ -312,7 +312,7 @@ class Board:
     # ---- messages out --------------------------------------------------------------------
 
     def _send(self, name: str, fields: dict) -> None:
-        self.link.send(name, fields, at=self._reply_at)
+        self.link.send(name, fields, at=self._reply_at, quantised=False)
         self.counters.frames_tx += 1
 
     def _nack(self, seq: int, type_id: int, code: ErrorCode) -> None:

@@ -24,7 +24,8 @@ import time
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from protocol.can import BOARD, DEFAULT_BITRATE, can_budget
+from protocol.budget import can_budget
+from protocol.can import BOARD, DEFAULT_BITRATE
 from rover_hil.link.base import LinkError
 from rover_hil.link.can import BusPort, CanLink, open_can_bus
 from rover_hil.link.can_config import CanConfig

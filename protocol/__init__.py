@@ -11,14 +11,12 @@ and so is the CAN mapping (`protocol.can`) with its DBC file (`python -m protoco
     [('HEARTBEAT', 7, {'time_s': 1.5})]
 """
 
-from .budget import LinkBudget, link_budget
-from .can import CanBudget, CanDecoder, can_budget, encode_can, encode_can_message
+
+from .budget import CanBudget, LinkBudget, can_budget, link_budget
+from .can import CanDecoder, encode_can, encode_can_message
 from .codec import (
-    COUNTERS,
     Frame,
-    FrameDecoder,
     FrameError,
-    SequenceTracker,
     decode,
     decode_raw_values,
     encode,
@@ -55,6 +53,7 @@ from .messages import (
     WheelMask,
     wheel_field_names,
 )
+from .stream import COUNTERS, FrameDecoder, SequenceTracker
 
 __all__ = [
     "ACCEL_FIELDS",

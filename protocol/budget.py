@@ -1,15 +1,18 @@
-"""Serial link budget: how fast a SET_DUTY / TELEMETRY exchange can run at a given baud rate.
+"""Link budgets: how fast a SET_DUTY / TELEMETRY exchange can run at a given baud rate or
+CAN bitrate.
 
-Frame sizes are worst case (COBS overhead of one code byte per 254 bytes, plus the
-delimiter), computed from the message table so the numbers follow any layout change.
-Processing time and bus turnaround are not included: they are board-specific, so treat the
-rates as upper bounds.
+Serial frame sizes are worst case (COBS overhead of one code byte per 254 bytes, plus the
+delimiter); CAN frames are counted in bits on the bus, interframe space included, nominal
+and with worst-case bit stuffing. Both are computed from the message table, so the
+numbers follow any layout change. Processing time and bus turnaround are not included:
+they are board-specific, so treat the rates as upper bounds.
 """
 
 from __future__ import annotations
 
 from dataclasses import asdict, dataclass
 
+from .can import BOARD, CAN_MAX_DLC, DEFAULT_BITRATE, HOST, message_segments
 from .framing import wire_len
 from .messages import MESSAGES
 
@@ -57,3 +60,48 @@ def link_budget(baud: int = 115_200, bits_per_byte: int = UART_8N1_BITS_PER_BYTE
         full_duplex_exchanges_per_s=bytes_per_s / max(telemetry, set_duty),
         max_control_rate_hz=1 / exchange_time,
     )
+
+
+def frame_bits(dlc: int, worst_case_stuffing: bool = False) -> int:
+    """Bits a standard-identifier data frame occupies on the bus, interframe space included.
+
+    44 + 8·dlc bits of frame and 3 of interframe space; bit stuffing (a complement bit after
+    five equal ones, over SOF … CRC: 34 + 8·dlc bits) adds up to (33 + 8·dlc) // 4 more.
+    """
+    if not 0 <= dlc <= CAN_MAX_DLC:
+        raise ValueError(f"dlc {dlc} outside [0, {CAN_MAX_DLC}]")
+    bits = 47 + 8 * dlc
+    return bits + (33 + 8 * dlc) // 4 if worst_case_stuffing else bits
+
+
+# By DLC 0 … 8, for the per-frame accounting in hot loops.
+FRAME_BITS: tuple[int, ...] = tuple(frame_bits(dlc) for dlc in range(CAN_MAX_DLC + 1))
+FRAME_BITS_WORST: tuple[int, ...] = tuple(frame_bits(dlc, True) for dlc in range(CAN_MAX_DLC + 1))
+
+
+def message_bits(name: str, sender: str, worst_case_stuffing: bool = False) -> int:
+    return sum(frame_bits(s.dlc, worst_case_stuffing) for s in message_segments(name, sender))
+
+
+@dataclass(frozen=True)
+class CanBudget:
+    bitrate: int
+    set_duty_frames: int
+    telemetry_frames: int
+    exchange_bits: int
+    exchange_bits_worst: int
+    exchange_time_s: float
+    exchange_time_worst_s: float
+    max_control_rate_hz: float
+    """Highest lockstep control rate with worst-case stuffing: one exchange per period."""
+
+
+def can_budget(bitrate: int = DEFAULT_BITRATE) -> CanBudget:
+    """Frames, bits and time of one SET_DUTY + TELEMETRY exchange on a bus at ``bitrate``."""
+    if bitrate <= 0:
+        raise ValueError("bitrate must be positive")
+    nominal = message_bits("SET_DUTY", HOST) + message_bits("TELEMETRY", BOARD)
+    worst = message_bits("SET_DUTY", HOST, True) + message_bits("TELEMETRY", BOARD, True)
+    return CanBudget(bitrate, len(message_segments("SET_DUTY", HOST)),
+                     len(message_segments("TELEMETRY", BOARD)), nominal, worst,
+                     nominal / bitrate, worst / bitrate, bitrate / worst)

@@ -213,13 +213,15 @@ def encode_can(name: str, fields, seq: int, sender: str,
 
 
 def encode_can_message(name: str, fields, seq: int, sender: str,
-                     board_node: int = DEFAULT_BOARD_NODE
-                     ) -> tuple[Frame, tuple[tuple[int, bytes], ...]]:
+                       board_node: int = DEFAULT_BOARD_NODE, quantised: bool = True
+                       ) -> tuple[Frame, tuple[tuple[int, bytes], ...]]:
     """`encode_can`, and the message as the receiver will assemble it: the fields as the
-    wire carries them (quantised) and ``raw`` the frames' data joined."""
+    wire carries them (quantised; with ``quantised`` False, as given) and ``raw`` the
+    frames' data joined."""
     raws = encode_payload(name, fields)
     frames = _segments_of(name, raws, seq, sender, board_node)
-    return Frame(name, seq, decode_raw_values(name, raws), b"".join(d for _, d in frames)), frames
+    values = decode_raw_values(name, raws) if quantised else fields
+    return Frame(name, seq, values, b"".join(d for _, d in frames)), frames
 
 
 def _segments_of(name: str, raws: list[int], seq: int, sender: str,
@@ -367,69 +369,18 @@ class CanDecoder:
         return out
 
 
-def frame_bits(dlc: int, worst_case_stuffing: bool = False) -> int:
-    """Bits a standard-identifier data frame occupies on the bus, interframe space included.
-
-    44 + 8·dlc bits of frame and 3 of interframe space; bit stuffing (a complement bit after
-    five equal ones, over SOF … CRC: 34 + 8·dlc bits) adds up to (33 + 8·dlc) // 4 more.
-    """
-    if not 0 <= dlc <= CAN_MAX_DLC:
-        raise ValueError(f"dlc {dlc} outside [0, {CAN_MAX_DLC}]")
-    bits = 47 + 8 * dlc
-    return bits + (33 + 8 * dlc) // 4 if worst_case_stuffing else bits
-
-
-# By DLC 0 … 8, for the per-frame accounting in hot loops.
-FRAME_BITS: tuple[int, ...] = tuple(frame_bits(dlc) for dlc in range(CAN_MAX_DLC + 1))
-FRAME_BITS_WORST: tuple[int, ...] = tuple(frame_bits(dlc, True) for dlc in range(CAN_MAX_DLC + 1))
-
-
-def message_bits(name: str, sender: str, worst_case_stuffing: bool = False) -> int:
-    return sum(frame_bits(s.dlc, worst_case_stuffing) for s in message_segments(name, sender))
-
-
-@dataclass(frozen=True)
-class CanBudget:
-    bitrate: int
-    set_duty_frames: int
-    telemetry_frames: int
-    exchange_bits: int
-    exchange_bits_worst: int
-    exchange_time_s: float
-    exchange_time_worst_s: float
-    max_control_rate_hz: float
-    """Highest lockstep control rate with worst-case stuffing: one exchange per period."""
-
-
-def can_budget(bitrate: int = DEFAULT_BITRATE) -> CanBudget:
-    """Frames, bits and time of one SET_DUTY + TELEMETRY exchange on a bus at ``bitrate``."""
-    if bitrate <= 0:
-        raise ValueError("bitrate must be positive")
-    nominal = message_bits("SET_DUTY", HOST) + message_bits("TELEMETRY", BOARD)
-    worst = message_bits("SET_DUTY", HOST, True) + message_bits("TELEMETRY", BOARD, True)
-    return CanBudget(bitrate, len(message_segments("SET_DUTY", HOST)),
-                     len(message_segments("TELEMETRY", BOARD)), nominal, worst,
-                     nominal / bitrate, worst / bitrate, bitrate / worst)
-
-
 __all__ = [
     "BOARD",
     "CAN_COUNTERS",
     "DEFAULT_BITRATE",
     "DEFAULT_BOARD_NODE",
-    "FRAME_BITS",
-    "FRAME_BITS_WORST",
     "HOST",
     "HOST_NODE",
     "MAX_BOARD_NODE",
     "SEGMENTS",
-    "CanBudget",
     "CanDecoder",
     "Segment",
-    "can_budget",
     "encode_can",
     "encode_can_message",
-    "frame_bits",
-    "message_bits",
     "message_segments",
 ]

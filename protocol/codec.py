@@ -1,4 +1,5 @@
-"""Message codec: `encode`, `decode`, the streaming `FrameDecoder` and `SequenceTracker`.
+"""Message codec: `encode`, `encode_message`, `decode`, and the `Frame` and `FrameError` they
+deal in (the byte-stream framer is `protocol.stream`).
 
 Everything here is compiled once from `protocol.messages` at import: one `struct.Struct`
 per message (header and payload together) and a flat per-field table of range checks and
@@ -31,7 +32,6 @@ from .framing import (
     MAX_STUFFED_LEN,
     MIN_FRAME_LEN,
     PROTOCOL_VERSION,
-    SEQ_MODULUS,
     checked_seq,
 )
 from .messages import MESSAGE_LIST, Field, Message
@@ -75,8 +75,20 @@ def _value_check(field: Field) -> Callable[[int], bool] | None:
     return frozenset(field.values).__contains__
 
 
-class _MessageCodec:
-    """A message's layout compiled for speed."""
+def _compiled(source: str, name: str, namespace: dict):
+    """A function from generated source (`MessageCodec` writes one per message)."""
+    exec(compile(source, f"<codec {name}>", "exec"), namespace)  # noqa: S102 - our own source
+    return namespace["compiled"]
+
+
+class MessageCodec:
+    """A message's layout compiled for speed: besides the table-driven checks and
+    conversions, each message gets two functions generated from its table at import, one
+    that checks and converts a field mapping into raw integers, one that turns a frame's
+    bytes back into fields. They do the same arithmetic in the same order as the
+    table-driven code, unrolled: a TELEMETRY has 60 fields and goes through both every
+    control period. An input they do not accept goes to the table-driven path, which
+    names what is wrong."""
 
     def __init__(self, message: Message) -> None:
         self.message = message
@@ -93,8 +105,56 @@ class _MessageCodec:
             (f.name, f.counts_per_unit, *f.range, _value_check(f)) for f in message.fields
         ]
         self.counts = [f.counts_per_unit for f in message.fields]
+        self._fast_raws = self._compile_raws()
+        self.decode_fields = self._compile_decode()
+
+    def _compile_raws(self):
+        """``f -> raw integers`` for a valid field mapping, else None."""
+        names, lines, checks, outs = self.names, [], [], []
+        namespace: dict = {"_index": operator.index, "_round": round}
+        for i, (name, counts, low, high, value_ok) in enumerate(self.checks):
+            if counts is None:
+                lines.append(f"    v{i} = _index(f[{name!r}])")
+                outs.append(f"v{i}")
+            else:
+                lines.append(f"    v{i} = f[{name!r}]")
+                outs.append(f"_round(v{i} * {counts!r})")
+            checks.append(f"{low!r} <= v{i} <= {high!r}")
+            if value_ok is not None:
+                namespace[f"ok{i}"] = value_ok
+                checks.append(f"ok{i}(v{i})")
+        source = "\n".join([
+            "def compiled(f):",
+            f"    if len(f) != {len(names)}:",
+            "        return None",
+            "    try:",
+            *("    " + line for line in lines),
+            f"        if {' and '.join(checks) or 'True'}:",
+            f"            return [{', '.join(outs)}]",
+            "    except (KeyError, TypeError, ValueError, OverflowError):",
+            "        pass",
+            "    return None",
+        ])
+        return _compiled(source, self.name, namespace)
+
+    def _compile_decode(self):
+        """``frame bytes -> (seq, fields)``."""
+        cells = [f"{name!r}: u[{i + 3}]" + ("" if counts is None else f" / {counts!r}")
+                 for i, (name, counts) in enumerate(zip(self.names, self.counts, strict=True))]
+        source = "\n".join([
+            "def compiled(frame):",
+            "    u = unpack_from(frame)",
+            f"    return u[2], {{{', '.join(cells)}}}",
+        ])
+        return _compiled(source, self.name, {"unpack_from": self.frame_struct.unpack_from})
 
     def raw_values(self, fields: Mapping[str, float | int]) -> list[int]:
+        raws = self._fast_raws(fields)
+        if raws is not None:
+            return raws
+        return self._checked_raw_values(fields)
+
+    def _checked_raw_values(self, fields: Mapping[str, float | int]) -> list[int]:
         if fields.keys() != self.name_set:
             missing = sorted(self.name_set - fields.keys())
             unknown = sorted(fields.keys() - self.name_set)
@@ -131,16 +191,13 @@ class _MessageCodec:
                                      for raw, counts in zip(raws, self.counts, strict=True)],
                         strict=True))
 
-    def decode_fields(self, frame: bytes) -> tuple[int, dict[str, float | int]]:
-        _, _, seq, *raws = self.frame_struct.unpack_from(frame)
-        return seq, self.values(raws)
 
 
-_CODECS: dict[str, _MessageCodec] = {m.name: _MessageCodec(m) for m in MESSAGE_LIST}
-_CODECS_BY_ID: dict[int, _MessageCodec] = {c.type_id: c for c in _CODECS.values()}
+_CODECS: dict[str, MessageCodec] = {m.name: MessageCodec(m) for m in MESSAGE_LIST}
+_CODECS_BY_ID: dict[int, MessageCodec] = {c.type_id: c for c in _CODECS.values()}
 
 
-def _codec(name: str) -> _MessageCodec:
+def _codec(name: str) -> MessageCodec:
     try:
         return _CODECS[name]
     except KeyError:
@@ -157,7 +214,7 @@ def decode_raw_values(name: str, raws: Iterable[int]) -> dict[str, float | int]:
     return _codec(name).values(raws)
 
 
-def _stuffed(codec: _MessageCodec, raws: list[int], seq: int) -> bytes:
+def _stuffed(codec: MessageCodec, raws: list[int], seq: int) -> bytes:
     seq = checked_seq(seq, codec.name)
     body = codec.frame_struct.pack(PROTOCOL_VERSION, codec.type_id, seq, *raws)
     return cobs.encode(body + CRC.pack(crc_hqx(body, CRC_INIT))) + DELIMITER
@@ -173,15 +230,18 @@ def encode(name: str, fields: Mapping[str, float | int], seq: int) -> bytes:
     return _stuffed(codec, codec.raw_values(fields), seq)
 
 
-def encode_message(name: str, fields: Mapping[str, float | int], seq: int) -> Frame:
+def encode_message(name: str, fields: Mapping[str, float | int], seq: int,
+                   quantised: bool = True) -> Frame:
     """`encode` as the receiver will see it: the wire bytes in ``raw`` and the fields as
-    the wire carries them (quantised), exactly what `decode` of those bytes gives."""
+    the wire carries them (quantised), exactly what `decode` of those bytes gives; with
+    ``quantised`` False, the fields as given (for a sender that never looks at them)."""
     codec = _codec(name)
     raws = codec.raw_values(fields)
-    return Frame(name, seq, codec.values(raws), _stuffed(codec, raws, seq))
+    return Frame(name, seq, codec.values(raws) if quantised else fields,
+                 _stuffed(codec, raws, seq))
 
 
-def _decode_stuffed(stuffed: bytes) -> Frame:
+def decode_stuffed(stuffed: bytes) -> Frame:
     """Decode one delimiter-free COBS chunk or raise FrameError."""
     try:
         frame = cobs.decode(stuffed)
@@ -216,187 +276,4 @@ def decode(wire: bytes) -> Frame:
         raise FrameError("framing_errors", "more than one frame (0x00 inside)")
     if len(stuffed) > MAX_STUFFED_LEN:
         raise FrameError("oversize_frames", f"{len(stuffed)} stuffed bytes > {MAX_STUFFED_LEN}")
-    return _decode_stuffed(stuffed)
-
-
-COUNTERS = (
-    "frames_ok",
-    "crc_errors",
-    "framing_errors",
-    "oversize_frames",
-    "version_errors",
-    "unknown_type",
-    "length_errors",
-    "joined_mid_frame",
-    "bytes_discarded",
-)
-
-
-class FrameDecoder:
-    """Splits a byte stream at 0x00 delimiters and decodes the frames in it: the one stream
-    framer of the serial link.
-
-    Bad frames are counted and skipped; decoding resumes at the next delimiter. At most
-    ``MAX_STUFFED_LEN`` bytes are buffered: a longer run without a delimiter is counted as
-    one oversize frame and dropped up to the next 0x00. ``bytes_discarded`` counts every
-    wire byte (delimiter included) that did not end up in a good frame; bare delimiters
-    between frames are idle fill, not discards.
-
-    `receive` returns what the bytes completed, in order: each good `Frame`, and in place
-    of each bad one a `FrameError` with the bytes it lost. An oversize run gives two: the
-    ``oversize_frames`` error when the buffer would overflow, and a ``"discarded"`` one
-    with the rest of the run when its delimiter comes (`discard_run` holds that rest until
-    then). `feed` returns the good frames only.
-
-    After `join_stream` (a receiver that starts listening to a stream in progress), a first
-    piece that does not decode is the tail of a frame sent before it listened: it counts
-    as ``joined_mid_frame``, not as an error, and its bytes as discarded.
-    """
-
-    def __init__(self) -> None:
-        self._pending = bytearray()
-        self._discarding = False
-        self._joining = False
-        self.discard_run = 0
-        self.joined_mid_frame = 0
-        self.frames_ok = 0
-        self.crc_errors = 0
-        self.framing_errors = 0
-        self.oversize_frames = 0
-        self.version_errors = 0
-        self.unknown_type = 0
-        self.length_errors = 0
-        self.bytes_discarded = 0
-
-    @property
-    def counters(self) -> dict[str, int]:
-        return {name: getattr(self, name) for name in COUNTERS}
-
-    def join_stream(self) -> None:
-        """The next bytes come from a stream already under way (a port just opened or
-        flushed): up to the first delimiter they may be the rest of a frame."""
-        self._joining = True
-
-    @property
-    def buffered_bytes(self) -> int:
-        """Bytes of an unfinished frame held until its delimiter arrives."""
-        return len(self._pending)
-
-    def feed(self, data: bytes | bytearray | memoryview) -> list[Frame]:
-        """Consume received bytes; return the frames they completed, in order."""
-        return [item for item in self.receive(data) if type(item) is Frame]
-
-    def receive(self, data: bytes | bytearray | memoryview,
-                ends: list[int] | None = None) -> list[Frame | FrameError]:
-        """Consume received bytes; return the frames and errors they completed, in order.
-        With ``ends``, append to it where in ``data`` each one ended (the offset just past
-        its last byte), for a receiver that times each by its last byte's arrival."""
-        if not isinstance(data, bytes):
-            data = bytes(data)
-        items: list[Frame | FrameError] = []
-        start = 0
-        while (end := data.find(0, start)) >= 0:
-            if self._pending:
-                chunk = bytes(self._pending) + data[start:end]
-                self._pending.clear()
-            else:
-                chunk = data[start:end]
-            start = end + 1
-            joining, self._joining = self._joining, False
-            if self._discarding:
-                self._discarding = False
-                run = self.discard_run + len(chunk) + 1
-                self.discard_run = 0
-                self.bytes_discarded += len(chunk) + 1
-                items.append(FrameError("discarded", "the rest of an oversize run",
-                                        discarded=run))
-            elif chunk:
-                items.append(self._decode_chunk(chunk, joining))
-            else:
-                continue
-            if ends is not None:
-                ends.append(start)
-        tail = len(data) - start
-        if tail:
-            error = self._hold(data, start, tail)
-            if error is not None:
-                items.append(error)
-                if ends is not None:
-                    ends.append(len(data))
-        return items
-
-    def _decode_chunk(self, chunk: bytes, joining: bool) -> Frame | FrameError:
-        if len(chunk) > MAX_STUFFED_LEN:
-            self.oversize_frames += 1
-            self.bytes_discarded += len(chunk) + 1
-            return FrameError("oversize_frames", f"{len(chunk)} stuffed bytes > {MAX_STUFFED_LEN}",
-                              discarded=len(chunk) + 1)
-        try:
-            frame = _decode_stuffed(chunk)
-        except FrameError as caught:
-            error = caught if not joining else FrameError(
-                "joined_mid_frame", "the tail of a frame sent before this receiver listened")
-            setattr(self, error.counter, getattr(self, error.counter) + 1)
-            self.bytes_discarded += len(chunk) + 1
-            error.discarded = len(chunk) + 1
-            return error
-        self.frames_ok += 1
-        return frame
-
-    def _hold(self, data: bytes, start: int, tail: int) -> FrameError | None:
-        if self._discarding:
-            self.bytes_discarded += tail
-            self.discard_run += tail
-        elif len(self._pending) + tail > MAX_STUFFED_LEN:
-            # Drop now rather than at the delimiter: a stream that never sends 0x00 must
-            # not grow the buffer.
-            dropped = len(self._pending) + tail
-            self.oversize_frames += 1
-            self.bytes_discarded += dropped
-            self._pending.clear()
-            self._discarding = True
-            return FrameError("oversize_frames", f"{dropped} bytes without a delimiter",
-                              discarded=dropped)
-        else:
-            self._pending += data[start:]
-        return None
-
-
-class SequenceTracker:
-    """Counts frames lost between successive sequence numbers of one sender, across wraps.
-
-    A step of more than half the modulus backwards is taken as a sender restart (or replay),
-    not as ~65 000 lost frames: the tracker resynchronises to it and counts a
-    ``backward_jumps``. A restart that lands less than half the modulus ahead looks like a
-    gap; no receiver can tell the two apart from the numbers alone.
-    """
-
-    def __init__(self, modulus: int = SEQ_MODULUS) -> None:
-        self.modulus = modulus
-        self.last: int | None = None
-        self.received = 0
-        self.lost = 0
-        self.gaps = 0
-        self.duplicates = 0
-        self.backward_jumps = 0
-
-    def update(self, seq: int) -> int:
-        """Record a received seq; return how many frames were missed right before it."""
-        if not 0 <= seq < self.modulus:
-            raise ValueError(f"seq={seq!r} outside [0, {self.modulus - 1}]")
-        self.received += 1
-        last, self.last = self.last, seq
-        if last is None:
-            return 0
-        step = (seq - last) % self.modulus
-        if step == 0:
-            self.duplicates += 1
-            return 0
-        if step > self.modulus // 2:
-            self.backward_jumps += 1
-            return 0
-        missed = step - 1
-        if missed:
-            self.gaps += 1
-            self.lost += missed
-        return missed
+    return decode_stuffed(stuffed)

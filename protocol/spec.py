@@ -15,7 +15,7 @@ from decimal import Decimal
 from fractions import Fraction
 from pathlib import Path
 
-from .budget import link_budget
+from .budget import can_budget, link_budget
 from .can import (
     BOARD,
     CAN_MAX_DLC,
@@ -26,7 +26,6 @@ from .can import (
     SEGMENTS,
     SEQ,
     SEQ_TAG,
-    can_budget,
     message_segments,
 )
 from .framing import (
@@ -311,7 +310,7 @@ def _can_section() -> list[str]:
         "interframe space; bit stuffing adds up to ⌊(33 + 8n) / 4⌋ (worst case). The "
         "exchange is alone on the bus here: other nodes' traffic and processing time are "
         "not included, so the rates are upper bounds. Reproduce with "
-        "`protocol.can.can_budget(bitrate)`.",
+        "`protocol.budget.can_budget(bitrate)`.",
         "",
     ]
     rows = []

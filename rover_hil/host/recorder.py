@@ -195,7 +195,8 @@ class Recorder:
                 row = self._row("tx", frame.msg_type, bool(extra))
                 values = (wall_time_s, frame.seq, len(frame.raw), *row.values(frame.fields))
                 if extra:
-                    values += (*(_csv_text(extra.get(name)) for name in row.diagnostics),
+                    cells = [extra.get(name) for name in row.diagnostics]
+                    values += (*[v if type(v) is float else _csv_text(v) for v in cells],
                                self._extras(extra))
                 write(row.format % values)
             else:

@@ -71,9 +71,10 @@ class MessageLink(ABC):
 
     @abstractmethod
     def send(self, name: str, fields: Mapping[str, float | int], *,
-             at: float | None = None) -> Frame:
+             at: float | None = None, quantised: bool = True) -> Frame:
         """Encode and send one message with the next sequence number; return it as the
-        receiver will decode it (fields quantised as the wire carries them). On a paced
+        receiver will decode it (fields quantised as the wire carries them; with
+        ``quantised`` False, as given: for a sender that never looks at them). On a paced
         link, ``at`` (on the link's clock) is the earliest moment its first unit may
         leave; unpaced links send at once."""
 

@@ -19,12 +19,11 @@ from collections.abc import Mapping
 import can
 
 from protocol import Frame
+from protocol.budget import FRAME_BITS, FRAME_BITS_WORST
 from protocol.can import (
     BOARD,
     DEFAULT_BITRATE,
     DEFAULT_BOARD_NODE,
-    FRAME_BITS,
-    FRAME_BITS_WORST,
     HOST,
     SIDES,
     CanDecoder,
@@ -196,8 +195,9 @@ class CanLink(MessageLink):
         return self._seq
 
     def send(self, name: str, fields: Mapping[str, float | int], *,
-             at: float | None = None) -> Frame:
-        frame, frames = encode_can_message(name, fields, self._seq, self.side, self.node)
+             at: float | None = None, quantised: bool = True) -> Frame:
+        frame, frames = encode_can_message(name, fields, self._seq, self.side, self.node,
+                                           quantised)
         self._seq = (self._seq + 1) & 0xFFFF
         self.frames_tx += 1
         self.can_frames_tx += len(frames)

@@ -10,7 +10,7 @@ The emulated boards' link paces itself so that the host sees the timing of real 
   its last byte would have been in, with that time, from which the firmware times its
   answer.
 - `BusPacer` (CAN at ``bitrate``): one shared bus both ways; a frame occupies it for its
-  bits (`protocol.can.FRAME_BITS`, interframe space included; bit stuffing, which adds up
+  bits (`protocol.budget.FRAME_BITS`, interframe space included; bit stuffing, which adds up
   to a fifth, is not modelled), so the boards' frames wait for the host's and for each
   other's, and neither side gets more through than the bus carries. A frame is due when
   its last bit is on the bus.
@@ -26,8 +26,7 @@ from __future__ import annotations
 import math
 from collections import deque
 
-from protocol.budget import UART_8N1_BITS_PER_BYTE
-from protocol.can import FRAME_BITS
+from protocol.budget import FRAME_BITS, UART_8N1_BITS_PER_BYTE
 
 
 class LinePacer:

@@ -64,8 +64,8 @@ class SerialLink(MessageLink):
     # ---- out ------------------------------------------------------------------------------
 
     def send(self, name: str, fields: Mapping[str, float | int], *,
-             at: float | None = None) -> Frame:
-        frame = encode_message(name, fields, self._seq)
+             at: float | None = None, quantised: bool = True) -> Frame:
+        frame = encode_message(name, fields, self._seq, quantised)
         self._seq = (self._seq + 1) & 0xFFFF
         self.frames_tx += 1
         self.bytes_tx += len(frame.raw)

@@ -46,7 +46,7 @@ class PlantServer:
         self.truth = None
         if truth_stream is not None:
             self.truth = TruthLog(truth_stream, self.current_limit_A)
-            self.truth.write(rover.truth(), 0, self._duty, self._steer)
+            self.truth.write(rover, 0, self._duty.tolist(), self._steer.tolist())
 
     @property
     def dt_s(self) -> float:
@@ -88,7 +88,7 @@ class PlantServer:
     def log_last_request(self) -> None:
         """Write the truth row of the last request, if it advanced the plant."""
         if self.truth is not None and self._log_pending:
-            self.truth.write(self.rover.truth(), self.steps, self._duty, self._steer)
+            self.truth.write(self.rover, self.steps, self._duty.tolist(), self._steer.tolist())
         self._log_pending = False
 
 

@@ -11,8 +11,6 @@ limited, sinkage (total, static, kinetic) and steering angle.
 
 from __future__ import annotations
 
-import numpy as np
-
 from rover_hil.units import WHEELS
 
 _TRUTH_WHEEL = ("duty", "steer_setpoint_rad", "omega_rad_s", "slip", "load_N", "drawbar_pull_N",
@@ -37,18 +35,16 @@ class TruthLog:
         self._limit_A = current_limit_A * (1 - 1e-9)
         stream.write(",".join(TRUTH_COLUMNS) + "\n")
 
-    def write(self, truth, steps: int, duty, steering) -> None:
-        """One row: a `rover_hil.plant.rover.RoverTruth` after ``steps`` plant steps, with
-        the duties and steering set-points that were held last."""
-        limited = (np.abs(truth.current_A) >= self._limit_A).astype(int)
-        values = [truth.time_s, steps, truth.x_m, truth.velocity_m_s, truth.accel_m_s2,
-                  truth.pitch_rad, truth.roll_rad]
-        for column in (duty, steering, truth.omega_rad_s, truth.slip, truth.load_N,
-                       truth.drawbar_pull_N, truth.soil_torque_Nm, truth.motor_torque_Nm,
-                       truth.current_A, limited, truth.sinkage_m, truth.sinkage_static_m,
-                       truth.sinkage_kinetic_m, truth.steering_rad):
-            values.extend(column.tolist())
-        self.stream.write(_TRUTH_ROW % tuple(values))
+    def write(self, rover, steps: int, duty, steering) -> None:
+        """One row: a `rover_hil.plant.rover.Rover` after ``steps`` plant steps, with the
+        duties and steering set-points that were held last."""
+        v = rover.truth_vector()  # time, x, v, accel, pitch, roll, then 4 per wheel quantity
+        current, static, kinetic = v[30:34], v[34:38], v[38:42]
+        limit = self._limit_A
+        self.stream.write(_TRUTH_ROW % (
+            v[0], steps, *v[1:6], *duty, *steering, *v[6:34],
+            *[abs(c) >= limit for c in current], *[a + b for a, b in zip(static, kinetic, strict=True)],
+            *v[34:46]))
 
 
 __all__ = ["TRUTH_COLUMNS", "TruthLog"]

@@ -5,7 +5,7 @@ from __future__ import annotations
 import can
 import pytest
 
-from protocol.can import frame_bits
+from protocol.budget import frame_bits
 from rover_hil.link.pacing import BusPacer
 
 BITRATE = 125_000

@@ -23,7 +23,7 @@ from protocol import (
     decode,
     encode,
 )
-from protocol.codec import _MessageCodec
+from protocol.codec import MessageCodec
 from protocol.framing import crc16, encode_frame, wire_len
 from protocol.messages import MESSAGE_LIST
 
@@ -169,7 +169,7 @@ def test_framing_refuses_oversize_payload() -> None:
 def test_a_message_too_long_for_a_frame_is_refused() -> None:
     fields = tuple(Field(f"word_{i}", "u32", "filler") for i in range(MAX_PAYLOAD_LEN // 4 + 1))
     with pytest.raises(ValueError, match="BIG"):
-        _MessageCodec(Message("BIG", 0x7E, "both", "too long", fields))
+        MessageCodec(Message("BIG", 0x7E, "both", "too long", fields))
 
 
 def test_every_message_fits_and_cobs_overhead_is_one_byte() -> None:

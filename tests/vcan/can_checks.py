@@ -474,7 +474,8 @@ def watchdog(timeout_s: float, silence_s: float) -> dict:
 
 def analyse(folder: Path, loop: dict) -> dict:
     """The logs of the closed loop against each other and the truth."""
-    from protocol.can import can_budget, message_segments
+    from protocol.budget import can_budget
+    from protocol.can import message_segments
 
     out: dict = {}
     summary = loop.get("summary") or {}
