@@ -25,7 +25,7 @@ from pathlib import Path
 
 import numpy as np
 
-from rover_hil.cli.demo import start_emulator, stop_emulator
+from rover_hil.scenarios.run import start_emulator, stop_emulator
 from rover_hil.reports.traction import estimates_against_truth
 
 SOURCES = ("external", "imu", "fused")
