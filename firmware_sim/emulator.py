@@ -27,7 +27,7 @@ from pathlib import Path
 from protocol.budget import can_budget
 from protocol.can import BOARD, DEFAULT_BITRATE
 from rover_hil.link.base import LinkError
-from rover_hil.link.can import BusPort, CanLink, open_can_bus
+from rover_hil.link.can import BusPort, CanLink, open_bus_port
 from rover_hil.link.can_config import CanConfig
 from rover_hil.link.pacing import LinePacer
 from rover_hil.link.pty import PtyPort
@@ -125,14 +125,7 @@ def open_boards_link(options: ServeOptions, lockstep: bool) -> BoardsLink:
                 stats.update(slcan=vars(adapter.counters).copy(), host_bitrate=adapter.bitrate,
                              bitrate_mismatch_frames=adapter.counters.bitrate_mismatch_frames)
         else:
-            resolved = config.resolve()
-            bus = open_can_bus(resolved)
-            try:
-                port = BusPort(bus, name=f"{resolved['interface']}:{resolved['channel']}",
-                               channel=resolved["channel"], log_path=config.log)
-            except BaseException:
-                bus.shutdown()
-                raise
+            port, resolved = open_bus_port(config)
             bitrate = resolved["bitrate"]
             options_given = {k: v for k, v in resolved.items()
                              if k not in ("interface", "channel", "bitrate")}

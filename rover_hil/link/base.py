@@ -12,6 +12,7 @@ look the same to the link.
 
 from __future__ import annotations
 
+import time
 from abc import ABC, abstractmethod
 from collections.abc import Mapping
 
@@ -29,7 +30,25 @@ class LinkTimeout(LinkError):
     """A write that could not complete in time: nothing is draining the other end."""
 
 
-class Port(ABC):
+class _Named:
+    """A closable resource with a ``name``: a context manager that closes on exit."""
+
+    name: str
+
+    def close(self) -> None:
+        raise NotImplementedError
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc_info) -> None:
+        self.close()
+
+    def __repr__(self) -> str:
+        return f"<{type(self).__name__} {self.name}>"
+
+
+class Port(_Named, ABC):
     """A raw carrier: ``read`` returns as soon as at least one unit is available (at most
     ``max_units``) or an empty sequence once ``timeout_s`` has passed; ``write`` sends all
     of ``units`` or raises `LinkError`. Units are bytes (serial) or CAN frames. A port
@@ -52,22 +71,47 @@ class Port(ABC):
     def reset_input(self) -> None:  # noqa: B027 - optional: most ports have nothing to flush
         """Discard what was received but not yet read (stale data of an earlier session)."""
 
-    def __enter__(self):
-        return self
 
-    def __exit__(self, *exc_info) -> None:
-        self.close()
-
-    def __repr__(self) -> str:
-        return f"<{type(self).__name__} {self.name}>"
-
-
-class MessageLink(ABC):
+class MessageLink(_Named, ABC):
     """Messages both ways over one `Port`; the link owns the framing and the sender's
-    sequence numbers, and counts what it sent, received and discarded."""
+    sequence numbers, and counts what it sent, received and discarded.
+    ``drop_on_timeout`` counts a write nobody drains as lost (the boards: bytes on an
+    unplugged wire are gone) instead of raising `LinkTimeout` (a host must know)."""
 
-    name: str = "link"
     kind: str = "link"  # "serial" or "can"
+    decoder = None  # the protocol's decoder for this carrier (set by each link)
+    pacer = None  # a pacer of both directions, or None (unpaced)
+
+    def __init__(self, port: Port, *, drop_on_timeout: bool = False, clock=time.monotonic):
+        self.port = port
+        self.name = port.name
+        self.drop_on_timeout = drop_on_timeout
+        self._clock = clock
+        self._seq = 0
+        self.frames_tx = 0
+        self.bytes_tx = 0
+        self.bytes_rx = 0
+        self.good_bytes_rx = 0
+        self.write_drops = 0
+
+    @property
+    def next_seq(self) -> int:
+        """The sequence number the next `send` uses."""
+        return self._seq
+
+    def _take_seq(self) -> int:
+        seq = self._seq
+        self._seq = (seq + 1) & 0xFFFF
+        self.frames_tx += 1
+        return seq
+
+    def _write(self, units) -> None:
+        try:
+            self.port.write(units)
+        except LinkTimeout:
+            if not self.drop_on_timeout:
+                raise
+            self.write_drops += 1
 
     @abstractmethod
     def send(self, name: str, fields: Mapping[str, float | int], *,
@@ -82,17 +126,13 @@ class MessageLink(ABC):
     def poll(self, timeout_s: float) -> list[Received]:
         """What arrived, waiting up to ``timeout_s`` (in the kernel) for the first of it."""
 
-    @property
-    @abstractmethod
-    def next_seq(self) -> int:
-        """The sequence number the next `send` uses."""
-
     def wake(self) -> None:  # noqa: B027 - optional: a CAN receiver needs no waking
         """Flush the other end's receiver of half-received garbage (serial: a bare delimiter)."""
 
-    @abstractmethod
     def flush_input(self) -> None:
         """Drop what arrived but was not read; what comes next may join a stream mid-frame."""
+        self.port.reset_input()
+        self.decoder.join_stream()
 
     def drain(self) -> list[Received]:
         """What will never complete: the rest of a discard run still open (as an error)."""
@@ -102,6 +142,14 @@ class MessageLink(ABC):
     def counters(self) -> dict:
         """Frames and bytes sent and received, and the decoder's counts."""
 
+    def _sender_counters(self, counts: dict) -> dict:
+        """``counts`` with what the sending side adds: writes dropped, frames the pacer dropped."""
+        if self.drop_on_timeout:
+            counts["write_drops"] = self.write_drops
+        if self.pacer is not None:
+            counts["tx_frames_dropped"] = self.pacer.frames_dropped
+        return counts
+
     @abstractmethod
     def silence_reason(self, waited_s: float) -> str:
         """One sentence on why nothing answered within ``waited_s``, from what was heard."""
@@ -110,18 +158,9 @@ class MessageLink(ABC):
         """The link's load over a run (a CAN bus's share of its bitrate), if it has one."""
         return None
 
-    @abstractmethod
     def close(self) -> None:
         """Release the link and its port; idempotent."""
-
-    def __enter__(self):
-        return self
-
-    def __exit__(self, *exc_info) -> None:
-        self.close()
-
-    def __repr__(self) -> str:
-        return f"<{type(self).__name__} {self.name}>"
+        self.port.close()
 
 
 __all__ = ["LinkError", "LinkTimeout", "MessageLink", "Port", "Received"]

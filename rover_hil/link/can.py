@@ -163,8 +163,8 @@ def decoder_counters(decoder: CanDecoder, bytes_rx: int, good_bytes_rx: int) -> 
 class CanLink(MessageLink):
     """Messages as CAN frames over ``port`` (a `BusPort`, or a fault injector around one),
     for one ``side`` ("host" or "board") of board node ``node``. ``bitrate`` is the bus's,
-    for its load figures and, with ``paced``, for `BusPacer`. ``drop_on_timeout`` counts a
-    send nobody acknowledges as lost (the boards) instead of raising `LinkTimeout`."""
+    for its load figures and, with ``paced``, for `BusPacer`. For ``drop_on_timeout`` and
+    ``clock`` see `MessageLink`."""
 
     kind = "can"
 
@@ -173,33 +173,18 @@ class CanLink(MessageLink):
                  drop_on_timeout: bool = False, clock=time.monotonic):
         if side not in SIDES:
             raise ValueError(f"side must be one of {SIDES}")
-        self.port = port
-        self.name = port.name
+        super().__init__(port, drop_on_timeout=drop_on_timeout, clock=clock)
         self.side = side
         self.node = node
         self.bitrate = int(bitrate)
         self.decoder = CanDecoder(side, node)
         self.pacer = BusPacer(self.bitrate) if paced else None
-        self.drop_on_timeout = drop_on_timeout
-        self._clock = clock
-        self._seq = 0
-        self.frames_tx = 0
         self.can_frames_tx = 0
-        self.bytes_tx = 0
-        self.bytes_rx = 0
-        self.good_bytes_rx = 0
-        self.write_drops = 0
-
-    @property
-    def next_seq(self) -> int:
-        return self._seq
 
     def send(self, name: str, fields: Mapping[str, float | int], *,
              at: float | None = None, quantised: bool = True) -> Frame:
-        frame, frames = encode_can_message(name, fields, self._seq, self.side, self.node,
-                                           quantised)
-        self._seq = (self._seq + 1) & 0xFFFF
-        self.frames_tx += 1
+        frame, frames = encode_can_message(name, fields, self._take_seq(), self.side,
+                                           self.node, quantised)
         self.can_frames_tx += len(frames)
         self.bytes_tx += len(frame.raw)
         if self.pacer is not None:
@@ -207,14 +192,6 @@ class CanLink(MessageLink):
         else:
             self._write(frames)
         return frame
-
-    def _write(self, frames) -> None:
-        try:
-            self.port.write(frames)
-        except LinkTimeout:
-            if not self.drop_on_timeout:
-                raise
-            self.write_drops += 1
 
     def poll(self, timeout_s: float) -> list[Received]:
         clock, pacer = self._clock, self.pacer
@@ -258,19 +235,11 @@ class CanLink(MessageLink):
             self.good_bytes_rx += len(item.raw)
         return item
 
-    def flush_input(self) -> None:
-        self.port.reset_input()
-        self.decoder.join_stream()
-
     def counters(self) -> dict:
         counts = decoder_counters(self.decoder, self.bytes_rx, self.good_bytes_rx)
         counts.update(frames_tx=self.frames_tx, bytes_tx=self.bytes_tx,
                       can_frames_tx=self.can_frames_tx)
-        if self.drop_on_timeout:
-            counts["write_drops"] = self.write_drops
-        if self.pacer is not None:
-            counts["tx_frames_dropped"] = self.pacer.frames_dropped
-        return counts
+        return self._sender_counters(counts)
 
     def silence_reason(self, waited_s: float) -> str:
         if self.decoder.frames_ok == 0:
@@ -305,13 +274,10 @@ class CanLink(MessageLink):
             "send_failures": port.send_failures,
         }
 
-    def close(self) -> None:
-        self.port.close()
-
-
-def open_can(config: CanConfig, side: str = HOST, **kwargs) -> CanLink:
-    """A link on the bus ``config`` describes (resolved with python-can's configuration);
-    `LinkError` with one sentence if it cannot open."""
+def open_bus_port(config: CanConfig) -> tuple[BusPort, dict]:
+    """A `BusPort` on the bus ``config`` describes and the configuration it resolved to
+    (python-can's configuration files and environment filling what ``config`` leaves
+    open); `LinkError` with one sentence if it cannot open."""
     resolved = config.resolve()
     bus = open_can_bus(resolved)
     try:
@@ -320,8 +286,15 @@ def open_can(config: CanConfig, side: str = HOST, **kwargs) -> CanLink:
     except BaseException:
         bus.shutdown()
         raise
+    return port, resolved
+
+
+def open_can(config: CanConfig, side: str = HOST, **kwargs) -> CanLink:
+    """A link on the bus ``config`` describes; `LinkError` with one sentence if it cannot
+    open."""
+    port, resolved = open_bus_port(config)
     return CanLink(port, side=side, node=config.node, bitrate=resolved["bitrate"], **kwargs)
 
 
 __all__ = ["BOARD", "ERROR_COUNTERS", "HOST", "BusPort", "CanConfig", "CanLink",
-           "decoder_counters", "open_can", "open_can_bus"]
+           "decoder_counters", "open_bus_port", "open_can", "open_can_bus"]

@@ -19,7 +19,7 @@ from collections.abc import Mapping
 
 from protocol import COUNTERS, Frame, FrameDecoder, FrameError, encode_message
 
-from .base import LinkError, LinkTimeout, MessageLink, Port, Received
+from .base import LinkError, MessageLink, Port, Received
 from .pacing import LinePacer
 from .serial_port import SerialPort
 from .uart import BaudMismatch
@@ -34,40 +34,24 @@ ERROR_COUNTERS = tuple(c for c in COUNTERS
 
 class SerialLink(MessageLink):
     """Messages over ``port``. ``pacer`` paces both directions (the emulated boards on a
-    pty); ``line`` mimics a host at another baud rate; ``drop_on_timeout`` counts a write
-    nobody drains as lost (the boards: bytes on an unplugged wire are gone) instead of
-    raising `LinkTimeout` (a host must know)."""
+    pty); ``line`` mimics a host at another baud rate; for ``drop_on_timeout`` and
+    ``clock`` see `MessageLink`."""
 
     kind = "serial"
 
     def __init__(self, port: Port, *, pacer: LinePacer | None = None,
                  line: BaudMismatch | None = None, drop_on_timeout: bool = False,
                  clock=time.monotonic):
-        self.port = port
-        self.name = port.name
+        super().__init__(port, drop_on_timeout=drop_on_timeout, clock=clock)
         self.pacer = pacer
         self.line = line
-        self.drop_on_timeout = drop_on_timeout
-        self._clock = clock
         self.decoder = FrameDecoder()
-        self._seq = 0
-        self.frames_tx = 0
-        self.bytes_tx = 0
-        self.bytes_rx = 0
-        self.good_bytes_rx = 0
-        self.write_drops = 0
-
-    @property
-    def next_seq(self) -> int:
-        return self._seq
 
     # ---- out ------------------------------------------------------------------------------
 
     def send(self, name: str, fields: Mapping[str, float | int], *,
              at: float | None = None, quantised: bool = True) -> Frame:
-        frame = encode_message(name, fields, self._seq, quantised)
-        self._seq = (self._seq + 1) & 0xFFFF
-        self.frames_tx += 1
+        frame = encode_message(name, fields, self._take_seq(), quantised)
         self.bytes_tx += len(frame.raw)
         self._out(frame.raw, at)
         return frame
@@ -85,14 +69,6 @@ class SerialLink(MessageLink):
                 self.pacer.push_tx(data, now if at is None else at)
                 return
         self._write(data)
-
-    def _write(self, data: bytes) -> None:
-        try:
-            self.port.write(data)
-        except LinkTimeout:
-            if not self.drop_on_timeout:
-                raise
-            self.write_drops += 1
 
     # ---- in -------------------------------------------------------------------------------
 
@@ -142,10 +118,6 @@ class SerialLink(MessageLink):
             if type(item) is Frame:
                 self.good_bytes_rx += len(item.raw)
 
-    def flush_input(self) -> None:
-        self.port.reset_input()
-        self.decoder.join_stream()
-
     def drain(self) -> list[Received]:
         run = self.decoder.discard_run
         if not run:
@@ -167,10 +139,7 @@ class SerialLink(MessageLink):
             "bytes_idle": self.bytes_rx - self.good_bytes_rx - d.bytes_discarded - d.buffered_bytes,
             "bytes_buffered": d.buffered_bytes,
         }
-        if self.drop_on_timeout:
-            counts["write_drops"] = self.write_drops
-        if self.pacer is not None:
-            counts["tx_frames_dropped"] = self.pacer.frames_dropped
+        self._sender_counters(counts)
         if self.line is not None:
             counts["host_baud"] = self.line.host_baud
             counts["baud_mismatch_bytes"] = self.line.mismatched_bytes
@@ -192,10 +161,6 @@ class SerialLink(MessageLink):
 
     def next_deadline(self) -> float:
         return self.pacer.next_deadline() if self.pacer is not None else math.inf
-
-    def close(self) -> None:
-        self.port.close()
-
 
 def open_serial(port: str, baud: int = 115_200, **kwargs) -> SerialLink:
     """A host's link to the boards on ``port`` (a device path or a pyserial URL); raises
