@@ -122,9 +122,40 @@ class MessageLink(_Named, ABC):
         link, ``at`` (on the link's clock) is the earliest moment its first unit may
         leave; unpaced links send at once."""
 
-    @abstractmethod
     def poll(self, timeout_s: float) -> list[Received]:
-        """What arrived, waiting up to ``timeout_s`` (in the kernel) for the first of it."""
+        """What arrived, waiting up to ``timeout_s`` (in the kernel) for the first of it.
+        On a paced link, also what is due to go out meanwhile, and what arrived is handed
+        over once the line would have carried it."""
+        pacer = self.pacer
+        if pacer is None:
+            return self._receive(timeout_s)
+        clock = self._clock
+        now = clock()
+        deadline = now + timeout_s
+        while True:
+            due = pacer.due_tx(now)
+            if due:
+                self._write(due)
+            arrived = pacer.due_rx(now)
+            if arrived:
+                return arrived
+            if now >= deadline:
+                return []
+            wait = max(min(deadline, pacer.next_deadline()) - now, 0.0)
+            if pacer.has_room:
+                now = self._receive_paced(wait)
+            else:  # back-pressure: what the sender writes waits in its own buffers
+                time.sleep(wait)
+                now = clock()
+
+    @abstractmethod
+    def _receive(self, timeout_s: float) -> list[Received]:
+        """Unpaced: what the port delivers within ``timeout_s``, decoded."""
+
+    @abstractmethod
+    def _receive_paced(self, timeout_s: float) -> float:
+        """Paced: read what the port delivers within ``timeout_s`` into the pacer; return
+        the clock after reading."""
 
     def wake(self) -> None:  # noqa: B027 - optional: a CAN receiver needs no waking
         """Flush the other end's receiver of half-received garbage (serial: a bare delimiter)."""

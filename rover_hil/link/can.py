@@ -193,42 +193,28 @@ class CanLink(MessageLink):
             self._write(frames)
         return frame
 
-    def poll(self, timeout_s: float) -> list[Received]:
-        clock, pacer = self._clock, self.pacer
-        if pacer is None:
-            frames = self.port.read(READ_FRAMES, timeout_s)
-            now = clock()
-            out = []
-            for message in frames:
-                item = self._receive(message)
-                if item is not None:
-                    out.append((now, item))
-            return out
-        now = clock()
-        deadline = now + timeout_s
-        while True:
-            due = pacer.due_tx(now)
-            if due:
-                self._write(due)
-            arrived = pacer.due_rx(now)
-            if arrived:
-                return arrived
-            if now >= deadline:
-                return []
-            wait = max(min(deadline, pacer.next_deadline()) - now, 0.0)
-            if not pacer.has_room:  # back-pressure
-                time.sleep(wait)
-                now = clock()
-                continue
-            frames = self.port.read(READ_FRAMES, wait)
-            now = clock()
-            for message in frames:
-                when = pacer.occupy_rx(len(message.data), now)
-                item = self._receive(message)
-                if item is not None:
-                    pacer.push_rx(when, item)
+    def _receive(self, timeout_s: float) -> list[Received]:
+        frames = self.port.read(READ_FRAMES, timeout_s)
+        now = self._clock()
+        out = []
+        for message in frames:
+            item = self._decode(message)
+            if item is not None:
+                out.append((now, item))
+        return out
 
-    def _receive(self, message):
+    def _receive_paced(self, timeout_s: float) -> float:
+        pacer = self.pacer
+        frames = self.port.read(READ_FRAMES, timeout_s)
+        now = self._clock()
+        for message in frames:
+            when = pacer.occupy_rx(len(message.data), now)
+            item = self._decode(message)
+            if item is not None:
+                pacer.push_rx(when, item)
+        return now
+
+    def _decode(self, message):
         self.bytes_rx += len(message.data)
         item = self.decoder.receive(message)
         if type(item) is Frame:

@@ -13,7 +13,6 @@ does both by itself.
 
 from __future__ import annotations
 
-import math
 import time
 from collections.abc import Mapping
 
@@ -72,34 +71,19 @@ class SerialLink(MessageLink):
 
     # ---- in -------------------------------------------------------------------------------
 
-    def poll(self, timeout_s: float) -> list[Received]:
-        clock, pacer = self._clock, self.pacer
-        now = clock()
-        if pacer is None:
-            data = self._read(timeout_s)
-            return self._decode(data, clock()) if data else []
-        deadline = now + timeout_s
-        while True:
-            due = pacer.due_tx(now)
-            if due:
-                self._write(due)
-            arrived = pacer.due_rx(now)
-            if arrived:
-                return arrived
-            wait = min(deadline, pacer.next_deadline()) - now
-            if now >= deadline:
-                return []
-            if pacer.has_room:
-                data = self._read(max(wait, 0.0))
-                now = clock()
-                if data:
-                    ends: list[int] = []
-                    items = self.decoder.receive(data, ends)
-                    self._count(items)
-                    pacer.push_rx(items, ends, len(data), now)
-            else:  # back-pressure: what the sender writes waits in its own buffers
-                time.sleep(max(wait, 0.0))
-                now = clock()
+    def _receive(self, timeout_s: float) -> list[Received]:
+        data = self._read(timeout_s)
+        return self._decode(data, self._clock()) if data else []
+
+    def _receive_paced(self, timeout_s: float) -> float:
+        data = self._read(timeout_s)
+        now = self._clock()
+        if data:
+            ends: list[int] = []
+            items = self.decoder.receive(data, ends)
+            self._count(items)
+            self.pacer.push_rx(items, ends, len(data), now)
+        return now
 
     def _read(self, timeout_s: float) -> bytes:
         data = self.port.read(READ_SIZE, timeout_s)
@@ -158,9 +142,6 @@ class SerialLink(MessageLink):
                     "check the baud rate (--baud) and that a rover-hil board is on that port")
         return (f"the device on {name} sends frames but did not answer IDENTIFY_REQUEST "
                 f"within {waited_s:g} s")
-
-    def next_deadline(self) -> float:
-        return self.pacer.next_deadline() if self.pacer is not None else math.inf
 
 def open_serial(port: str, baud: int = 115_200, **kwargs) -> SerialLink:
     """A host's link to the boards on ``port`` (a device path or a pyserial URL); raises
