@@ -25,8 +25,8 @@ from pathlib import Path
 
 import numpy as np
 
-from rover_hil.scenarios.run import start_emulator, stop_emulator
 from rover_hil.reports.traction import estimates_against_truth
+from rover_hil.scenarios.run import start_emulator, stop_emulator
 
 SOURCES = ("external", "imu", "fused")
 
