@@ -250,7 +250,7 @@ CAN_COUNTERS = (
 
 
 # The error counters, in the order an error that bumps several names them.
-_ERROR_COUNTERS = ("length_errors", "incomplete_messages", "stray_segments")
+ERROR_COUNTERS = ("length_errors", "incomplete_messages", "stray_segments")
 
 
 class CanDecoder:
@@ -356,7 +356,7 @@ class CanDecoder:
             counters.add("incomplete_messages")
             lost += sum(len(p) for p in partial[2])
         self.bytes_discarded += lost
-        return FrameError("+".join(c for c in _ERROR_COUNTERS if c in counters),
+        return FrameError("+".join(c for c in ERROR_COUNTERS if c in counters),
                           f"{name}: a CAN segment lost, out of order or of the wrong length",
                           discarded=lost)
 
@@ -374,6 +374,7 @@ __all__ = [
     "CAN_COUNTERS",
     "DEFAULT_BITRATE",
     "DEFAULT_BOARD_NODE",
+    "ERROR_COUNTERS",
     "HOST",
     "HOST_NODE",
     "MAX_BOARD_NODE",

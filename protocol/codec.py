@@ -192,7 +192,6 @@ class MessageCodec:
                         strict=True))
 
 
-
 _CODECS: dict[str, MessageCodec] = {m.name: MessageCodec(m) for m in MESSAGE_LIST}
 _CODECS_BY_ID: dict[int, MessageCodec] = {c.type_id: c for c in _CODECS.values()}
 

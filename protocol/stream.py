@@ -17,6 +17,9 @@ COUNTERS = (
     "joined_mid_frame",
     "bytes_discarded",
 )
+# The counters that are errors (one error row each in a host's log).
+ERROR_COUNTERS = tuple(c for c in COUNTERS
+                       if c not in ("frames_ok", "joined_mid_frame", "bytes_discarded"))
 
 
 class FrameDecoder:
@@ -111,6 +114,14 @@ class FrameDecoder:
                 if ends is not None:
                     ends.append(len(data))
         return items
+
+    def drain(self) -> FrameError | None:
+        """The rest of an oversize run still open, as an error (its bytes are already
+        counted as discarded), or None; the run's end no longer reports it."""
+        run, self.discard_run = self.discard_run, 0
+        if not run:
+            return None
+        return FrameError("discarded", "the rest of an oversize run", discarded=run)
 
     def _decode_chunk(self, chunk: bytes, joining: bool) -> Frame | FrameError:
         if len(chunk) > MAX_STUFFED_LEN:

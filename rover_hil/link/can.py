@@ -24,21 +24,20 @@ from protocol.can import (
     BOARD,
     DEFAULT_BITRATE,
     DEFAULT_BOARD_NODE,
+    ERROR_COUNTERS,
     HOST,
     SIDES,
     CanDecoder,
     encode_can_message,
 )
+from protocol.stream import ERROR_COUNTERS as SERIAL_ERRORS
 
 from .base import LinkError, LinkTimeout, MessageLink, Port, Received
 from .can_config import CanConfig
 from .pacing import BusPacer
-from .serial import ERROR_COUNTERS as SERIAL_ERRORS
 
 SEND_TIMEOUT_S = 0.5
 READ_FRAMES = 256
-# The decoder's counters that are errors (one error row each in a host's log).
-ERROR_COUNTERS = ("length_errors", "incomplete_messages", "stray_segments")
 
 
 def open_can_bus(config: dict) -> can.BusABC:

@@ -16,7 +16,8 @@ from __future__ import annotations
 import time
 from collections.abc import Mapping
 
-from protocol import COUNTERS, Frame, FrameDecoder, FrameError, encode_message
+from protocol import COUNTERS, Frame, FrameDecoder, encode_message
+from protocol.stream import ERROR_COUNTERS
 
 from .base import LinkError, MessageLink, Port, Received
 from .pacing import LinePacer
@@ -26,9 +27,6 @@ from .uart import BaudMismatch
 READ_SIZE = 4096
 # A bare delimiter flushes a receiver's half-received garbage (see protocol/SPEC.md).
 IDLE = b"\x00"
-# The decoder's counters that are errors (one error row each in a host's log).
-ERROR_COUNTERS = tuple(c for c in COUNTERS
-                       if c not in ("frames_ok", "joined_mid_frame", "bytes_discarded"))
 
 
 class SerialLink(MessageLink):
@@ -103,12 +101,8 @@ class SerialLink(MessageLink):
                 self.good_bytes_rx += len(item.raw)
 
     def drain(self) -> list[Received]:
-        run = self.decoder.discard_run
-        if not run:
-            return []
-        self.decoder.discard_run = 0
-        return [(self._clock(), FrameError("discarded", "the rest of an oversize run",
-                                           discarded=run))]
+        error = self.decoder.drain()
+        return [] if error is None else [(self._clock(), error)]
 
     # ---- accounting -----------------------------------------------------------------------
 
