@@ -45,7 +45,7 @@ class PlantServer:
         self._log_pending = False
         self.truth = None
         if truth_stream is not None:
-            self.truth = TruthLog(truth_stream, self.current_limit_A)
+            self.truth = TruthLog(truth_stream)
             self.truth.write(rover, 0, self._duty.tolist(), self._steer.tolist())
 
     @property
@@ -77,11 +77,10 @@ class PlantServer:
             self._rates = body_rates(pitch_rate, roll_rate, sensed.roll_rad)
         # The truth row is written after the reply has gone (log_last_request).
         self._log_pending = total > 0
-        limit = self.current_limit_A * (1 - 1e-9)
         current = sensed.current_A
         return RESPONSE.pack(
             sensed.time_s, self.steps, *sensed.wheel_angle_rad, *sensed.omega_rad_s,
-            *sensed.steering_rad, *current, *(abs(c) >= limit for c in current),
+            *sensed.steering_rad, *current, *rover.motor.at_current_limit(current),
             *specific_force(sensed.accel_m_s2, sensed.pitch_rad, sensed.roll_rad), *self._rates,
             sensed.pitch_rad, sensed.roll_rad, sensed.velocity_m_s)
 

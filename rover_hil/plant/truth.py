@@ -30,20 +30,18 @@ _TRUTH_ROW = ",".join("%d" if name == "steps" or name.startswith("current_limite
 class TruthLog:
     """Rows of `TRUTH_COLUMNS` to ``stream`` (text, owned by the caller)."""
 
-    def __init__(self, stream, current_limit_A: float):
+    def __init__(self, stream):
         self.stream = stream
-        self._limit_A = current_limit_A * (1 - 1e-9)
         stream.write(",".join(TRUTH_COLUMNS) + "\n")
 
     def write(self, rover, steps: int, duty, steering) -> None:
         """One row: a `rover_hil.plant.rover.Rover` after ``steps`` plant steps, with the
         duties and steering set-points that were held last."""
         v = rover.truth_vector()  # time, x, v, accel, pitch, roll, then 4 per wheel quantity
-        current, static, kinetic = v[30:34], v[34:38], v[38:42]
-        limit = self._limit_A
+        static, kinetic = v[34:38], v[38:42]
         self.stream.write(_TRUTH_ROW % (
             v[0], steps, *v[1:6], *duty, *steering, *v[6:34],
-            *[abs(c) >= limit for c in current], *[a + b for a, b in zip(static, kinetic, strict=True)],
+            *rover.motor.at_current_limit(v[30:34]), *[a + b for a, b in zip(static, kinetic, strict=True)],
             *v[34:46]))
 
 

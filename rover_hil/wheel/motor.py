@@ -47,6 +47,12 @@ class MotorParameters:
     def torque_per_amp_at_wheel(self) -> float:
         return self.gear_efficiency * self.gear_ratio * self.torque_constant_Nm_A
 
+    def at_current_limit(self, current_A) -> list[bool]:
+        """Whether each of these currents is held at the limit (to within the rounding of
+        the clip that put it there)."""
+        limit = self.current_limit_A * (1 - 1e-9)
+        return [abs(c) >= limit for c in current_A]
+
     @property
     def back_emf_damping_Nm_s_rad(self) -> float:
         """dT/dω at the wheel from back-EMF while the current is not limited."""
