@@ -149,12 +149,3 @@ def parse_terrain(text: str) -> dict:
     raise TerrainError(
         f"unknown terrain {text!r}: use flat, slope:ANGLE_DEG[:START_X_M] or hump[:HEIGHT_M[:SIDE]]"
     )
-
-
-def terrain_by_name(text: str) -> Terrain:
-    """The terrain of a command line's short form (`parse_terrain`)."""
-    spec = parse_terrain(text)
-    try:
-        return terrain_from_spec(spec)
-    except TerrainError as exc:
-        raise TerrainError(f"terrain {text!r}: {exc}") from None

@@ -6,7 +6,15 @@ import numpy as np
 import pytest
 
 from rover_hil.plant.rover import Rover, RoverGeometry
-from rover_hil.plant.terrain import TerrainError, flat, hump, piecewise, slope, terrain_by_name
+from rover_hil.plant.terrain import (
+    TerrainError,
+    flat,
+    hump,
+    parse_terrain,
+    piecewise,
+    slope,
+    terrain_from_spec,
+)
 from rover_hil.reports import paper
 from rover_hil.units import GRAVITY_M_S2
 
@@ -117,10 +125,13 @@ def test_too_steep_a_slope_stops_the_rover_and_spins_its_wheels_into_the_soil():
 
 
 def test_terrain_names_and_errors():
-    assert terrain_by_name("slope:10:4").height_m(5.0) == pytest.approx(math.tan(math.radians(10)))
-    assert terrain_by_name("hump:0.3:right").height_m(6.0, "right") == pytest.approx(0.3)
+    def named(text):
+        return terrain_from_spec(parse_terrain(text))
+
+    assert named("slope:10:4").height_m(5.0) == pytest.approx(math.tan(math.radians(10)))
+    assert named("hump:0.3:right").height_m(6.0, "right") == pytest.approx(0.3)
     with pytest.raises(TerrainError, match="unknown terrain"):
-        terrain_by_name("moon")
+        named("moon")
     with pytest.raises(TerrainError, match="strictly increasing"):
         piecewise([0, 0, 1], [0, 0, 0])
 
