@@ -43,7 +43,7 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-from link_floor import floor  # noqa: E402
+from link_floor import cpu_seconds, floor  # noqa: E402
 
 from protocol import link_budget  # noqa: E402
 from rover_hil.host.control import SpeedController  # noqa: E402
@@ -103,12 +103,6 @@ def paced(folder: Path, mode: str, duration_s: float) -> tuple[float, float]:
                 if r["direction"] == "tx" and r["msg_type"] == "SET_DUTY"]
     periods = [b - a for a, b in zip(sent, sent[1:], strict=False)]
     return summary["control_cycles"] / summary["wall_time_s"], 1.0 / statistics.median(periods)
-
-
-def cpu_seconds(pid: int) -> float:
-    """User + system CPU time a process has used so far (Linux /proc)."""
-    fields = Path(f"/proc/{pid}/stat").read_text().rsplit(") ", 1)[1].split()
-    return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
 
 
 def unpaced(folder: Path, duration_s: float) -> dict:

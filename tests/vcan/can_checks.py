@@ -123,17 +123,6 @@ def _stop(process: subprocess.Popen | None, sig: int, timeout_s: float = 60.0) -
     return process.returncode
 
 
-def _process_gone(pid: int) -> bool:
-    try:
-        os.kill(pid, 0)
-    except ProcessLookupError:
-        return True
-    try:  # a zombie not yet reaped by its (new) parent is gone all the same
-        return Path(f"/proc/{pid}/stat").read_text().split(") ")[1].startswith("Z")
-    except (OSError, IndexError):
-        return True
-
-
 def _cpu_ticks(pid: int) -> int | None:
     try:
         fields = Path(f"/proc/{pid}/stat").read_text().rsplit(") ", 1)[1].split()
@@ -588,9 +577,11 @@ def run_all(duration_s: float, watchdog_s: float) -> tuple[dict, list[str]]:
         report["emulator_output"] = _tail(emulator_out, 1500)
     plant_pid = report.get("ready", {}).get("plant_pid")
     if plant_pid:
+        from rover_hil.scenarios.run import process_gone
+
         with contextlib.suppress(CheckError):
-            _wait_for(lambda: _process_gone(plant_pid), 30, "the plant's exit")
-        report["plant_gone"] = _process_gone(plant_pid)
+            _wait_for(lambda: process_gone(plant_pid), 30, "the plant's exit")
+        report["plant_gone"] = process_gone(plant_pid)
     try:
         report["stats"] = json.loads(stats_file.read_text())
     except (OSError, ValueError) as exc:
