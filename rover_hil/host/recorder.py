@@ -78,25 +78,24 @@ class _MessageRow:
     """The row of one kind of message, as one format string: a TELEMETRY row has some
     seventy cells, most of them empty, written once per control period."""
 
-    def __init__(self, columns: tuple[str, ...], direction: str, name: str, with_diagnostics: bool):
-        index = {column: i for i, column in enumerate(columns)}
-        cells = [""] * len(columns)
+    def __init__(self, index: dict[str, int], diagnostic_names: tuple[str, ...], direction: str,
+                 name: str, with_diagnostics: bool):
+        cells = [""] * len(index)
         cells[1], cells[2] = direction, name
         for i in (0, 3, 5) + ((4,) if direction == "rx" else ()):
             cells[i] = "%s"
         fields = sorted(MESSAGES[name].field_names, key=index.__getitem__)
         for field in fields:
             cells[index[field]] = "%s"
-        self.diagnostics = [c[len("diag_"):] for c in columns if c.startswith("diag_")]
+        self.diagnostics = diagnostic_names
         if with_diagnostics:
-            for column in (*(f"diag_{n}" for n in self.diagnostics), "diagnostics_extra"):
+            for column in (*(f"diag_{n}" for n in diagnostic_names), "diagnostics_extra"):
                 cells[index[column]] = "%s"
         self.format = ",".join(c.replace("%", "%%") if c != "%s" else c for c in cells) + "\n"
         if len(fields) > 1:
             self.values = operator.itemgetter(*fields)
         else:  # itemgetter gives a bare value for one name and needs at least one
             self.values = lambda values, names=tuple(fields): tuple(values[n] for n in names)
-        self.with_diagnostics = with_diagnostics
 
 
 class Recorder:
@@ -112,11 +111,6 @@ class Recorder:
         self.columns = log_columns(diagnostic_names)
         self._index = {name: i for i, name in enumerate(self.columns)}
         self._diagnostic_names = tuple(diagnostic_names)
-        self._diag_index = {n: self._index[f"diag_{n}"] for n in self._diagnostic_names}
-        self._message_index = {
-            name: [(field, self._index[field]) for field in message.field_names]
-            for name, message in MESSAGES.items()
-        }
         self._stream = stream
         self._writer = csv.writer(stream, lineterminator="\n") if stream is not None else None
         self._rows: dict[tuple[str, str, bool], _MessageRow] = {}
@@ -128,9 +122,13 @@ class Recorder:
         self._pending: list[tuple] = []
         self.rx_by_type: Counter[str] = Counter()
         self.tx_by_type: Counter[str] = Counter()
-        self.errors: Counter[str] = Counter()
         self.events: Counter[str] = Counter()
         self.error_rows = 0
+
+    @property
+    def logs(self) -> bool:
+        """Whether rows are written anywhere (a recorder without a stream only counts)."""
+        return self._stream is not None
 
     def now(self) -> float:
         return self.clock() - self.start_time
@@ -151,7 +149,6 @@ class Recorder:
                 frames.append(item)
             else:
                 self.error_rows += 1
-                self.errors[item.counter] += 1
                 pending.append((when - start, None, item.counter, item.discarded))
         return frames
 
@@ -174,7 +171,8 @@ class Recorder:
         key = (direction, name, with_diagnostics)
         row = self._rows.get(key)
         if row is None:
-            row = self._rows[key] = _MessageRow(self.columns, direction, name, with_diagnostics)
+            row = self._rows[key] = _MessageRow(self._index, self._diagnostic_names, direction,
+                                                name, with_diagnostics)
         return row
 
     def flush(self) -> None:
@@ -212,7 +210,7 @@ class Recorder:
 
     def _extras(self, diagnostics: dict) -> str:
         """The diagnostics that have no column of their own, as a JSON cell."""
-        extras = {k: v for k, v in diagnostics.items() if k not in self._diag_index}
+        extras = {k: v for k, v in diagnostics.items() if k not in self._diagnostic_names}
         return _csv_text(json.dumps(extras, sort_keys=True)) if extras else ""
 
     def close(self) -> None:

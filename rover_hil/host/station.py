@@ -49,8 +49,6 @@ class StationError(Exception):
     """A run that cannot start or go on; one sentence for the user."""
 
 
-
-
 @dataclass(frozen=True)
 class StationConfig:
     telemetry_rate_hz: float = 0.0
@@ -256,7 +254,8 @@ class Station:
                     self._previous_time_s = time_s
                     duties = self._checked(controller.update(observation_from(latest.fields, time_s),
                                                              dt_s))
-                    self._set_duty(duties, controller.diagnostics())
+                    # The diagnostics go to the log only.
+                    self._set_duty(duties, controller.diagnostics() if recorder.logs else None)
                     self.control_cycles += 1
                     self._last_duties = duties
                     last_progress = time.monotonic()
