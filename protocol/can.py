@@ -281,6 +281,8 @@ class CanDecoder:
         self.duplicate_segments = 0
         self.foreign_frames = 0
         self.bytes_discarded = 0
+        self.bytes_rx = 0  # data bytes of every frame given, other nodes' included
+        self.bytes_ok = 0  # data bytes of the messages completed
 
     @property
     def counters(self) -> dict[str, int]:
@@ -307,6 +309,7 @@ class CanDecoder:
 
     def receive(self, frame) -> Frame | FrameError | None:
         """One CAN frame; the message it completed, the error it caused, or None."""
+        self.bytes_rx += len(frame.data or b"")
         segment = self.segment_for(frame)
         if segment is None:
             self.foreign_frames += 1
@@ -344,7 +347,9 @@ class CanDecoder:
         # A single-segment message never has a partial one to spoil: no error to lose here.
         self._partial.pop(name, None)
         self.frames_ok += 1
-        return Frame(name, seq, decode_raw_values(name, raws), b"".join(pieces))
+        raw = b"".join(pieces)
+        self.bytes_ok += len(raw)
+        return Frame(name, seq, decode_raw_values(name, raws), raw)
 
     def _discard(self, name: str, data: bytes, counter: str | None = None) -> FrameError:
         """Drop ``data`` and the partial message ``name`` (counted as incomplete)."""

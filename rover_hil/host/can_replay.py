@@ -12,7 +12,6 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from protocol import Frame
 from protocol.can import BOARD, DEFAULT_BOARD_NODE, HOST, CanDecoder
 
 from .recorder import Recorder
@@ -33,7 +32,7 @@ def replay_can_log(path, stream=None, board_node: int = DEFAULT_BOARD_NODE) -> d
     replies = CanDecoder(HOST, board_node)  # and what the boards sent, as the host did
     recorder: Recorder | None = None
     first_timestamp = 0.0
-    frames = bytes_rx = good_bytes_rx = 0
+    frames = 0
     try:
         reader = can.LogReader(str(path))
     except (OSError, ValueError, TypeError) as exc:
@@ -51,18 +50,15 @@ def replay_can_log(path, stream=None, board_node: int = DEFAULT_BOARD_NODE) -> d
                 if command is not None:
                     recorder.sent(command, wall_time_s=when)
                 continue
-            bytes_rx += len(message.data)
             item = replies.receive(message)
             if item is not None:
-                if type(item) is Frame:
-                    good_bytes_rx += len(item.raw)
                 recorder.received([(when, item)])
     except (ValueError, IndexError, UnicodeDecodeError) as exc:
         raise CanLogError(f"{path}: not a CAN log python-can can read ({exc})") from None
     if recorder is None:
         raise CanLogError(f"{path}: no CAN frames in it")
     recorder.close()
-    summary = {**decoder_counters(replies, bytes_rx, good_bytes_rx), **recorder.summary()}
+    summary = {**decoder_counters(replies), **recorder.summary()}
     summary.update(log=str(Path(path)), can_frames=frames, board_node=board_node,
                    host_incomplete_messages=commands.incomplete_messages,
                    host_stray_segments=commands.stray_segments)

@@ -90,8 +90,6 @@ class MessageLink(_Named, ABC):
         self._seq = 0
         self.frames_tx = 0
         self.bytes_tx = 0
-        self.bytes_rx = 0
-        self.good_bytes_rx = 0
         self.write_drops = 0
 
     @property

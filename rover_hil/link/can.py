@@ -140,18 +140,19 @@ class BusPort(Port):
             self.bus = None
 
 
-def decoder_counters(decoder: CanDecoder, bytes_rx: int, good_bytes_rx: int) -> dict:
+def decoder_counters(decoder: CanDecoder) -> dict:
     """The counts of a CAN receiver, under the names a serial one uses where they match;
     the serial decoder's error counters are 0, so that both read alike. ``bytes_idle`` is
     the data of frames for other nodes."""
     return {
         "frames_rx": decoder.frames_ok,
-        "bytes_rx": bytes_rx,
+        "bytes_rx": decoder.bytes_rx,
         **dict.fromkeys(SERIAL_ERRORS, 0),
         **{name: getattr(decoder, name) for name in ERROR_COUNTERS},
         "joined_mid_frame": 0,
         "bytes_discarded": decoder.bytes_discarded,
-        "bytes_idle": bytes_rx - good_bytes_rx - decoder.bytes_discarded - decoder.buffered_bytes,
+        "bytes_idle": (decoder.bytes_rx - decoder.bytes_ok - decoder.bytes_discarded
+                       - decoder.buffered_bytes),
         "bytes_buffered": decoder.buffered_bytes,
         "can_frames_rx": decoder.can_frames,
         "foreign_frames": decoder.foreign_frames,
@@ -196,8 +197,9 @@ class CanLink(MessageLink):
         frames = self.port.read(READ_FRAMES, timeout_s)
         now = self._clock()
         out = []
+        receive = self.decoder.receive
         for message in frames:
-            item = self._decode(message)
+            item = receive(message)
             if item is not None:
                 out.append((now, item))
         return out
@@ -208,20 +210,13 @@ class CanLink(MessageLink):
         now = self._clock()
         for message in frames:
             when = pacer.occupy_rx(len(message.data), now)
-            item = self._decode(message)
+            item = self.decoder.receive(message)
             if item is not None:
                 pacer.push_rx(when, item)
         return now
 
-    def _decode(self, message):
-        self.bytes_rx += len(message.data)
-        item = self.decoder.receive(message)
-        if type(item) is Frame:
-            self.good_bytes_rx += len(item.raw)
-        return item
-
     def counters(self) -> dict:
-        counts = decoder_counters(self.decoder, self.bytes_rx, self.good_bytes_rx)
+        counts = decoder_counters(self.decoder)
         counts.update(frames_tx=self.frames_tx, bytes_tx=self.bytes_tx,
                       can_frames_tx=self.can_frames_tx)
         return self._sender_counters(counts)

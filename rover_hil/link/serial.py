@@ -43,6 +43,8 @@ class SerialLink(MessageLink):
         self.pacer = pacer
         self.line = line
         self.decoder = FrameDecoder()
+        self.bytes_rx = 0
+        self.good_bytes_rx = 0  # bytes of the good frames among them
 
     # ---- out ------------------------------------------------------------------------------
 
