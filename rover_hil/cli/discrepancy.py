@@ -9,7 +9,6 @@ from pathlib import Path
 
 import click
 
-from rover_hil.discrepancy.calibrate import SOIL_PARAMETERS
 from rover_hil.discrepancy.dataset import (
     CHANNELS,
     load_dataset,
@@ -17,6 +16,7 @@ from rover_hil.discrepancy.dataset import (
     parse_row_filter,
 )
 from rover_hil.discrepancy.errors import DiscrepancyError
+from rover_hil.discrepancy.parameters import SOIL_PARAMETERS
 from rover_hil.discrepancy.report import jsonable, write_outputs
 from rover_hil.discrepancy.workflow import Settings, run_discrepancy
 from rover_hil.wheel.effects import LIBRARY

@@ -14,16 +14,9 @@ The wheel model (:class:`WheelModel`, ``model.json``) and the library of named e
 come from :mod:`rover_hil.wheel`.
 """
 
-from rover_hil.wheel.effects import LIBRARY, get_effect
-from rover_hil.wheel.errors import EffectError, ModelFileError
-from rover_hil.wheel.model import WheelModel, load_model
-
 from .dataset import Dataset, load_dataset
 from .errors import DataError, DiscrepancyError
 from .workflow import DiscrepancyResult, Settings, run_discrepancy
 
-__all__ = [
-    "LIBRARY", "DataError", "Dataset", "DiscrepancyError", "DiscrepancyResult", "EffectError",
-    "ModelFileError", "Settings", "WheelModel", "get_effect", "load_dataset", "load_model",
-    "run_discrepancy",
-]
+__all__ = ["DataError", "Dataset", "DiscrepancyError", "DiscrepancyResult", "Settings",
+           "load_dataset", "run_discrepancy"]

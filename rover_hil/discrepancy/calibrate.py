@@ -2,9 +2,9 @@
 
 The residual of a measured value is (model − measured)/σ_channel, so channels in
 different units weigh by their noise. Free parameters are soil parameters (by name, see
-:data:`SOIL_PARAMETERS`) and the main parameters of effects (by effect name), defined in
-:mod:`.parameters`; moduli spanning decades are fitted in log space. Several starts (the
-given model plus a Latin hypercube over the bounds) guard against local minima.
+:data:`.parameters.SOIL_PARAMETERS`) and the main parameters of effects (by effect name),
+defined in :mod:`.parameters`; moduli spanning decades are fitted in log space. Several
+starts (the given model plus a Latin hypercube over the bounds) guard against local minima.
 Uncertainties come from the Jacobian at the optimum, cov = (JᵀJ)⁻¹, inflated by the
 reduced χ² when the fit is worse than the noise, so that a model that does not fit does
 not claim tight parameters.
@@ -28,16 +28,8 @@ from scipy.stats import qmc
 from rover_hil.wheel.effects import get_effect
 from rover_hil.wheel.model import WheelModel
 
-from .dataset import CHANNELS, Dataset
-from .parameters import (
-    SOIL_PARAMETERS,
-    FitParameter,
-    default_soil_parameters,
-    effect_parameter,
-    fit_parameter,
-    get_value,
-    set_values,
-)
+from .dataset import Dataset
+from .parameters import FitParameter, get_value, set_values
 
 _BAD_RESIDUAL = 1e3  # stands in for a NaN model output, so the optimiser backs away
 
@@ -390,8 +382,4 @@ def calibrate(problem: FitProblem, starts: Sequence[np.ndarray] | int = 1,
     return finish(problem, best.x, nfev=nfev, starts=len(start_list))
 
 
-__all__ = [
-    "CHANNELS", "FitParameter", "FitProblem", "FitResult", "Prior", "SOIL_PARAMETERS",
-    "calibrate", "channel_values", "default_soil_parameters", "effect_parameter",
-    "fit_parameter", "get_value", "set_values",
-]
+__all__ = ["FitProblem", "FitResult", "Prior", "calibrate", "channel_values"]

@@ -20,7 +20,8 @@ from dataclasses import dataclass
 
 from rover_hil.wheel.model import WheelModel
 
-from .calibrate import FitProblem, calibrate, default_soil_parameters, fit_parameter
+from .calibrate import FitProblem, calibrate
+from .parameters import default_soil_parameters, fit_parameter
 from .synthetic import NOMINAL_NOISE, make_dataset
 from .workflow import Settings, run_discrepancy
 

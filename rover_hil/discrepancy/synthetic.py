@@ -12,8 +12,8 @@ import numpy as np
 
 from rover_hil.wheel.model import WheelModel
 
-from .calibrate import set_values
 from .dataset import Dataset, from_arrays
+from .parameters import set_values
 
 TRUE_SOIL = {
     "friction_angle_deg": 31.0,

@@ -5,16 +5,9 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from rover_hil.discrepancy.calibrate import (
-    FitProblem,
-    Prior,
-    calibrate,
-    default_soil_parameters,
-    fit_parameter,
-    get_value,
-    set_values,
-)
+from rover_hil.discrepancy.calibrate import FitProblem, Prior, calibrate
 from rover_hil.discrepancy.noise import estimate_noise, full_length
+from rover_hil.discrepancy.parameters import default_soil_parameters, fit_parameter, get_value, set_values
 from rover_hil.discrepancy.synthetic import NOMINAL_NOISE, TRUE_SOIL, make_dataset
 from rover_hil.wheel.model import WheelModel
 
