@@ -32,7 +32,6 @@ import csv
 import json
 import os
 import platform
-import signal
 import statistics
 import subprocess
 import sys
@@ -48,33 +47,28 @@ from link_floor import cpu_seconds, floor  # noqa: E402
 from protocol import link_budget  # noqa: E402
 from rover_hil.host.control import SpeedController  # noqa: E402
 from rover_hil.host.recorder import Recorder  # noqa: E402
+from rover_hil.host.session import SessionError, wait_for_ready_file  # noqa: E402
 from rover_hil.host.station import Station, StationConfig  # noqa: E402
 from rover_hil.link.serial import open_serial  # noqa: E402
+from rover_hil.scenarios.run import RunError, start_emulator, stop_emulator  # noqa: E402
 
 CLI = [sys.executable, "-c", "from rover_hil.cli import main; main()"]
 DRIVE = [sys.executable, "-m", "rover_hil", "drive"]  # = rover-hil drive, without the whole CLI
 
 
-def start_emulator(folder: Path, *args: str) -> tuple[subprocess.Popen, dict]:
-    ready = folder / "ready.json"
-    if ready.exists():
-        ready.unlink()
-    process = subprocess.Popen([sys.executable, "-m", "rover_hil", "emulate", "--pty", "--ready-file",
-                                str(ready), "--truth-log", str(folder / "truth.csv"),
-                                "--stats-file", str(folder / "stats.json"), *args],
-                               stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
-                               stdin=subprocess.DEVNULL)
-    deadline = time.monotonic() + 300
-    while not ready.exists():
-        if process.poll() is not None or time.monotonic() > deadline:
-            raise SystemExit("the emulator did not start")
-        time.sleep(0.002)
-    return process, json.loads(ready.read_text())
+def start(folder: Path, *, lockstep: bool, pace: bool, extra: tuple[str, ...] = ()):
+    """The emulator on a new pty, flat ground, as `rover_hil.scenarios.run` starts it."""
+    try:
+        return start_emulator(folder, terrain="flat", seed=0, pace=pace, lockstep=lockstep,
+                              extra=extra)
+    except RunError as exc:
+        raise SystemExit(str(exc)) from None
 
 
-def stop(process: subprocess.Popen) -> None:
-    process.send_signal(signal.SIGTERM)
-    process.wait(30)
+def stop(process: subprocess.Popen, info: dict) -> None:
+    left = stop_emulator(process, info)
+    if left:
+        raise SystemExit(f"the plant process {left} outlived the emulator (killed now)")
 
 
 def station_run(port: str, duration_s: float, log_path: Path | None = None) -> dict:
@@ -92,12 +86,13 @@ def station_run(port: str, duration_s: float, log_path: Path | None = None) -> d
 def paced(folder: Path, mode: str, duration_s: float) -> tuple[float, float]:
     """Exchanges per wall second at 115200 baud, paced: over the whole run, and from the
     median time between commands (what the link does when the machine does not stall)."""
-    process, info = start_emulator(folder, f"--{mode}", "--pace", "--baud", "115200")
+    process, info = start(folder, lockstep=mode == "lockstep", pace=True,
+                          extra=("--baud", "115200"))
     log = folder / f"paced-{mode}.csv"
     try:
         summary = station_run(info["port"], duration_s, log)
     finally:
-        stop(process)
+        stop(process, info)
     with open(log, newline="") as stream:
         sent = [float(r["wall_time_s"]) for r in csv.DictReader(stream)
                 if r["direction"] == "tx" and r["msg_type"] == "SET_DUTY"]
@@ -107,7 +102,7 @@ def paced(folder: Path, mode: str, duration_s: float) -> tuple[float, float]:
 
 def unpaced(folder: Path, duration_s: float) -> dict:
     """Also the CPU each process spent per cycle: a figure a busy machine does not move."""
-    process, info = start_emulator(folder, "--lockstep", "--no-pace")
+    process, info = start(folder, lockstep=True, pace=False)
     try:
         board0, plant0, host0 = cpu_seconds(process.pid), cpu_seconds(info["plant_pid"]), time.process_time()
         summary = station_run(info["port"], duration_s)
@@ -118,8 +113,8 @@ def unpaced(folder: Path, duration_s: float) -> dict:
             "plant": (cpu_seconds(info["plant_pid"]) - plant0) / cycles * 1e6,
         }
     finally:
-        stop(process)
-    stats = json.loads((folder / "stats.json").read_text())
+        stop(process, info)
+    stats = json.loads((folder / "board-stats.json").read_text())
     # Every SET_DUTY (the cycles, the first and the stopping one) asks the plant once; so
     # do the start-up sample and the CONFIGURE-free handshake, none.
     summary["plant_requests_per_cycle"] = (stats["plant_requests"] - 1) / (cycles + 2)
@@ -142,14 +137,16 @@ def end_to_end(folder: Path, duration_s: float, together: bool) -> float:
         if together:
             command = [*drive, "--ready-file", str(ready)]
         else:
-            while not ready.exists():
-                time.sleep(0.002)
-            command = [*drive, "--port", json.loads(ready.read_text())["port"]]
+            info = wait_for_ready_file(ready, 300, lambda: None if emulator.poll() is None
+                                       else "the emulator exited during start-up")
+            command = [*drive, "--port", info["port"]]
         result = subprocess.run(command, capture_output=True, text=True, timeout=300)
         if result.returncode != 0:
             raise SystemExit(f"drive failed: {result.stderr}")
+    except SessionError as exc:
+        raise SystemExit(str(exc)) from None
     finally:
-        stop(emulator)
+        stop_emulator(emulator, None)
     return time.monotonic() - started
 
 

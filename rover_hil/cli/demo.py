@@ -45,7 +45,6 @@ def demo(out_dir, scenario_name, velocity_source, slip_target, seed, pace, link,
     speed, travel speed, sinkage, position), summary.md and summary.json into OUT."""
     from rover_hil.reports.traction import (
         format_table,
-        load_truth,
         plot_fig12,
         plot_panels,
         slope_start_time_s,
@@ -62,21 +61,20 @@ def demo(out_dir, scenario_name, velocity_source, slip_target, seed, pace, link,
     except OSError as exc:
         raise click.ClickException(f"cannot create output folder {out_dir}: {exc.strerror}") from None
     started = time.monotonic()
-    summaries = {}
+    summaries, truths = {}, {}
     for name in ("speed", "slip"):
         click.echo(f"{scenario.name}: {name} control ...", err=True)
         controller = controller_from(name, scenario, slip_target=slip_target,
                                      velocity_source=velocity_source)
         label = f"  {name:5s} "
         try:
-            summaries[name] = run_scenario(
+            summaries[name], truths[name] = run_scenario(
                 out_dir / name, scenario, controller, seed=seed, pace=pace, link=link,
                 progress=lambda done, total, label=label: show_progress(done, total, label))
         except RunError as exc:
             raise click.ClickException(str(exc)) from None
         finally:
             end_progress_line()
-    truths = {name: load_truth(out_dir / name / "truth.csv") for name in summaries}
     start_x = scenario.terrain.get("start_x_m")
     onset = slope_start_time_s(truths["speed"], start_x) if start_x is not None else None
     title = f"{scenario.name}: {scenario.description}"
@@ -93,7 +91,7 @@ def demo(out_dir, scenario_name, velocity_source, slip_target, seed, pace, link,
                          "link": link_stats, "files": {"link": str(out_dir / name / "link.csv"),
                                                  "truth": str(out_dir / name / "truth.csv")}}
     results["slip"]["velocity_source"] = velocity_source
-    table = format_table({name: r for name, r in results.items()})
+    table = format_table(results)
     (out_dir / "summary.json").write_text(json.dumps(results, indent=1) + "\n")
     (out_dir / "summary.md").write_text(f"# {title}\n\n{table}\n")
     wall = time.monotonic() - started

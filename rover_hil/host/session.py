@@ -45,8 +45,10 @@ class LinkSpec:
         return open_serial(self.port, self.baud)
 
 
-def wait_for_ready_file(path: Path, timeout_s: float) -> dict:
-    """The JSON an emulator writes once it accepts bytes; waits for it to appear."""
+def wait_for_ready_file(path: Path, timeout_s: float, gone=None) -> dict:
+    """The JSON an emulator writes once it accepts bytes; waits for it to appear.
+    ``gone``, if given, is asked meanwhile and returns why the emulator never will (one
+    sentence: it exited), or None while it still may."""
     deadline = time.monotonic() + timeout_s
     while True:
         try:
@@ -60,6 +62,8 @@ def wait_for_ready_file(path: Path, timeout_s: float) -> dict:
             raise SessionError(f"{path} is not an emulator's ready file (not JSON)") from None
         except OSError as exc:
             raise SessionError(f"cannot read {path}: {exc.strerror}") from None
+        if gone is not None and (why := gone()) is not None:
+            raise SessionError(why)
         if time.monotonic() > deadline:
             raise SessionError(f"no emulator wrote {path} within {timeout_s:g} s")
         time.sleep(0.005)

@@ -11,15 +11,13 @@ scenario and adds the ground truth's metrics to the station's summary. Errors ar
 from __future__ import annotations
 
 import contextlib
-import json
 import os
 import signal
 import subprocess
 import sys
-import time
 from pathlib import Path
 
-from rover_hil.host.session import SessionError, link_from_ready, run_station
+from rover_hil.host.session import SessionError, link_from_ready, run_station, wait_for_ready_file
 from rover_hil.host.station import StationConfig
 from rover_hil.link.can_config import CanConfig
 
@@ -61,17 +59,18 @@ def start_emulator(out_dir: Path, *, terrain: str, seed: int, pace: bool = False
     with open(out_dir / "emulator.log", "w") as console:
         process = subprocess.Popen(command, stdout=console, stderr=subprocess.STDOUT,
                                    stdin=subprocess.DEVNULL)
-    deadline = time.monotonic() + timeout_s
-    while not ready.exists():
-        if process.poll() is not None:
-            lines = (out_dir / "emulator.log").read_text().strip().splitlines()
-            raise RunError(f"the emulator exited during start-up: "
-                           f"{lines[-1] if lines else 'no message'}")
-        if time.monotonic() > deadline:
-            stop_emulator(process, None)
-            raise RunError(f"the emulator did not become ready within {timeout_s:g} s")
-        time.sleep(0.005)
-    return process, json.loads(ready.read_text())
+
+    def gone() -> str | None:
+        if process.poll() is None:
+            return None
+        lines = (out_dir / "emulator.log").read_text().strip().splitlines()
+        return f"the emulator exited during start-up: {lines[-1] if lines else 'no message'}"
+
+    try:
+        return process, wait_for_ready_file(ready, timeout_s, gone)
+    except SessionError as exc:
+        stop_emulator(process, None)
+        raise RunError(str(exc)) from None
 
 
 def stop_emulator(process, info: dict | None, timeout_s: float = 15.0) -> list[int]:
@@ -92,10 +91,11 @@ def stop_emulator(process, info: dict | None, timeout_s: float = 15.0) -> list[i
 
 
 def run_scenario(out_dir: Path, scenario, controller, *, seed: int, pace: bool = False,
-                 link: str = "serial", progress=None) -> dict:
+                 link: str = "serial", progress=None) -> tuple[dict, dict]:
     """``controller`` on ``scenario``: boards and station in separate processes, in lockstep.
     Writes ``link.csv``, ``truth.csv`` (and ``can.log`` over CAN) into ``out_dir``; returns
-    the station's summary with the truth metrics under ``truth``."""
+    the station's summary, with the truth metrics under ``truth``, and the ground truth
+    (`rover_hil.reports.traction.load_truth`)."""
     from rover_hil.reports.traction import load_truth, run_metrics
 
     out_dir.mkdir(parents=True, exist_ok=True)
@@ -116,8 +116,9 @@ def run_scenario(out_dir: Path, scenario, controller, *, seed: int, pace: bool =
         raise RunError(f"the plant process {orphans} outlived the emulator (killed now)")
     if summary["stopped_by"].startswith("fault"):
         raise RunError(f"the board reported a fault ({summary['fault']['fault_flags']})")
-    summary["truth"] = run_metrics(load_truth(out_dir / "truth.csv"))
-    return summary
+    truth = load_truth(out_dir / "truth.csv")
+    summary["truth"] = run_metrics(truth)
+    return summary, truth
 
 
 __all__ = ["RunError", "process_gone", "run_scenario", "start_emulator", "stop_emulator"]
