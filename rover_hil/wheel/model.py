@@ -14,7 +14,7 @@ import math
 from dataclasses import asdict, dataclass, field, fields, replace
 from pathlib import Path
 
-from .effects import get_effect, kernel_terms
+from .effects import checked_effects, get_effect, kernel_terms
 from .errors import EffectError, ModelFileError, ParameterError
 from .evaluate import WheelSoilResult, evaluate_arrays
 from .options import COHESION_UNITS, ModelOptions
@@ -34,13 +34,8 @@ class WheelModel:
     calibration: dict | None = field(default=None, compare=False)
 
     def __post_init__(self):
-        seen = set()
-        for name, value in self.effects:
-            effect = get_effect(name)
-            effect.check_value(float(value))
-            if name in seen:
-                raise EffectError(f"effect {name} is given more than once")
-            seen.add(name)
+        for _ in checked_effects(self.effects):  # refuses unknown, invalid, repeated ones
+            pass
 
     # -- composition -------------------------------------------------------------
 

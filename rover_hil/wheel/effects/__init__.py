@@ -8,6 +8,8 @@ physical ones reach the kernel through `kernel_terms`, which the array evaluatio
 
 from __future__ import annotations
 
+from collections.abc import Iterator
+
 from rover_hil.wheel.errors import EffectError
 from rover_hil.wheel.options import ModelOptions
 from rover_hil.wheel.parameters import ParameterSet
@@ -44,25 +46,38 @@ def get_effect(name: str) -> Effect:
         ) from None
 
 
+def checked_effects(effects, lookup=get_effect) -> Iterator[tuple[Effect, float]]:
+    """The effect (by ``lookup``) and value of each ``(name, value)``, in order, each as it
+    passes; `EffectError` for an unknown name, a value the effect refuses or a name given
+    more than once."""
+    seen = set()
+    for name, value in effects:
+        effect = lookup(name)
+        value = float(value)
+        effect.check_value(value)
+        if name in seen:
+            raise EffectError(f"effect {name} is given more than once")
+        seen.add(name)
+        yield effect, value
+
+
+def _physical_effect(name: str) -> Effect:
+    """The library effect ``name``, named for the plant's step if it has none."""
+    if name not in LIBRARY:
+        raise EffectError(f"effect {name!r} has no plant mapping; the plant runs "
+                          f"{', '.join(PHYSICAL_EFFECTS)}")
+    return LIBRARY[name]
+
+
 def kernel_terms(parameters: ParameterSet, options: ModelOptions, effects=()) -> KernelTerms:
     """The kernel arguments for ``(name, value)`` physical effects, applied in order.
     Instrument effects (sensor offsets) are not physics and are refused: pass
     ``WheelModel.physical().effects``."""
     terms = KernelTerms.neutral(parameters)
-    seen = set()
-    for name, value in effects:
-        value = float(value)
-        if name in seen:
-            raise EffectError(f"effect {name} is given more than once")
-        seen.add(name)
-        effect = LIBRARY.get(name)
-        if effect is None:
-            raise EffectError(f"effect {name!r} has no plant mapping; the plant runs "
-                              f"{', '.join(PHYSICAL_EFFECTS)}")
-        effect.check_value(value)
+    for effect, value in checked_effects(effects, _physical_effect):
         terms = effect.to_kernel(value, terms, parameters, options)
     return terms
 
 
 __all__ = ["INSTRUMENT_EFFECTS", "LIBRARY", "PHYSICAL_EFFECTS", "Effect", "KernelTerms",
-           "get_effect", "kernel_terms"]
+           "checked_effects", "get_effect", "kernel_terms"]
