@@ -66,8 +66,7 @@ class WheelModel:
         """The kernel's parameter inputs (`rover_hil.wheel.evaluate.KERNEL_INPUTS` but slip,
         load and kinetic sinkage), physical effects included."""
         soil, wheel = self.parameters.soil, self.parameters.wheel
-        physical = [(n, v) for n, v in self.effects if not get_effect(n).is_sensor]
-        terms = kernel_terms(self.parameters, self.options, physical)
+        terms = kernel_terms(self.parameters, self.options, self.physical().effects)
         return {
             "radius_m": wheel.radius_m,
             "width_m": wheel.width_m,
@@ -91,7 +90,8 @@ class WheelModel:
         as the model's instruments would read it."""
         result = evaluate_arrays(self.options, slip=slip, load_N=load_N,
                                  sinkage_kinetic_m=sinkage_kinetic_m, **self.kernel_inputs())
-        sensors = [(get_effect(n), v) for n, v in self.effects if get_effect(n).is_sensor]
+        effects = [(get_effect(n), v) for n, v in self.effects]
+        sensors = [(effect, v) for effect, v in effects if effect.is_sensor]
         if not sensors:
             return result
         outputs = {f.name: getattr(result, f.name) for f in fields(WheelSoilResult)}
