@@ -7,6 +7,8 @@ from pathlib import Path
 import click
 
 from rover_hil.reports import paper as reproductions
+from rover_hil.wheel.errors import ModelFileError
+from rover_hil.wheel.model import load_model
 
 from .options import load_params
 
@@ -60,10 +62,6 @@ def paper(which, out_dir, params_name, model_file):
 
 
 def _load_model(path: Path):
-    try:
-        from rover_hil.wheel.model import ModelFileError, load_model
-    except ImportError:  # pragma: no cover - the discrepancy package ships with the CLI
-        raise click.ClickException("fitted models need the discrepancy package") from None
     try:
         return load_model(path)
     except ModelFileError as exc:
