@@ -1,5 +1,5 @@
 """Eq. (1), the slip ratio: numpy only, so that the host station can estimate slip without
-loading the compiled wheel–soil model (`rover_hil.wheel.kernel` re-exports it)."""
+loading the compiled wheel–soil model."""
 
 from __future__ import annotations
 
