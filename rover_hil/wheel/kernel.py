@@ -72,7 +72,7 @@ def static_contact_angle(load_N, bekker, r, b, n, projected, nodes, weights):
     # C(n) = 2^(−n)·√π·Γ(n+1)/Γ(n+3/2). The first guess takes C(1.38) = 0.4650662 (the
     # paper's n) scaled by 1.38/n, within 20 % of C(n) for 0.5 ≤ n ≤ 2; Newton does the
     # rest. Every array evaluation depends on this start to its last bit (the loop stops
-    # at a relative 1e-10), so it stays as it was when the results were recorded.
+    # at a relative 1e-10), and so do the recorded reference results: keep it exactly.
     coeff = bekker * r ** (n + 1.0) * b * 0.4650662 * (1.38 / n)
     theta = (load_N / coeff) ** (1.0 / (2.0 * n + 1.0))
     lo, hi = 0.0, 0.5 * math.pi
