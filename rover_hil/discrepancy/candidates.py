@@ -129,10 +129,11 @@ def effect_starts(reference: FitResult, name: str) -> list[np.ndarray]:
     return [np.append(reference.u, param.to_internal(v)) for v in values if lo <= v <= hi]
 
 
-def fit_with(reference: FitResult, names: list[str], starts=None,
+def fit_with(reference: FitResult, names: list[str], starts: list[np.ndarray],
              estimates: dict[str, Prior] | None = None) -> FitResult:
-    """The reference refitted with effects ``names`` added. A soil effect that a run on
-    the same soil (another wheel) already tested brings that run's joint prior on soil
+    """The reference refitted with effects ``names`` added, from ``starts`` (internal
+    coordinates: the reference's parameters, then the effects'). A soil effect that a run
+    on the same soil (another wheel) already tested brings that run's joint prior on soil
     and effect, in place of the soil-only prior."""
     params = list(reference.problem.parameters) + [effect_parameter(n) for n in names]
     prior = reference.problem.prior
@@ -145,11 +146,6 @@ def fit_with(reference: FitResult, names: list[str], starts=None,
             i = other.names.index(n)
             prior = prior.extended(n, other.mean[i], math.sqrt(other.covariance[i, i]))
     problem = reference.problem.with_parameters(params, prior=prior)
-    if starts is None:
-        effects = [get_effect(n) for n in names]
-        starts = [np.append(reference.u, [
-            effect_parameter(e.name).to_internal(e.default + 0.1 * (e.range[1] - e.default))
-            for e in effects])]
     return calibrate(problem, starts=starts)
 
 
