@@ -191,6 +191,7 @@ def _best_pair(current: FitResult, current_cv: CrossValidation, tried: list[Cand
             explained = 1.0 if delta >= excess else max(delta, 0.0) / excess
             members = []
             remaining_p = lack_of_fit(joint, noise)["p_value"]
+            entry = max_entry_angle_deg(joint)
             for member, other in ((a, b), (b, a)):
                 effect = get_effect(member.name)
                 ci = joint.confidence_interval(member.name)
@@ -203,7 +204,7 @@ def _best_pair(current: FitResult, current_cv: CrossValidation, tried: list[Cand
                     ci_excludes_default=not (ci[0] <= effect.default <= ci[1]),
                     partner=other.name, reference_estimate=member.reference_estimate,
                     remaining_misfit_p=remaining_p,
-                    max_entry_angle_deg=max_entry_angle_deg(joint),
+                    max_entry_angle_deg=entry,
                 ))
             if all(not m.preliminary_reasons(settings) for m in members) and (
                     joint.bic < must_beat) and (best is None or joint.bic < best[0].fit.bic):
