@@ -14,7 +14,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from .calibrate import FitResult
+from .calibrate import FitResult, channels_of
 from .candidates import Candidate, fit_with
 from .dataset import CHANNELS, Dataset
 from .settings import Settings
@@ -69,12 +69,8 @@ def propose_measurement(a: FitResult, b: FitResult, dataset: Dataset,
     load_lo, load_hi = float(dataset.load_N.min()), float(dataset.load_N.max())
     loads = np.unique(np.round(np.linspace(0.7 * load_lo, 1.3 * load_hi, 7), 2))
     s_grid, w_grid = np.meshgrid(slips, loads, indexing="ij")
-    pa = a.model.evaluate(s_grid, w_grid)
-    pb = b.model.evaluate(s_grid, w_grid)
-    values_a = {"drawbar_pull_N": pa.drawbar_pull_N, "torque_Nm": pa.torque_Nm,
-                "sinkage_m": pa.sinkage_m}
-    values_b = {"drawbar_pull_N": pb.drawbar_pull_N, "torque_Nm": pb.torque_Nm,
-                "sinkage_m": pb.sinkage_m}
+    values_a = channels_of(a.model.evaluate(s_grid, w_grid))
+    values_b = channels_of(b.model.evaluate(s_grid, w_grid))
     in_range = ((s_grid >= dataset.slip.min() - 1e-9) & (s_grid <= dataset.slip.max() + 1e-9)
                 & (w_grid >= load_lo - 1e-9) & (w_grid <= load_hi + 1e-9))
     options = []

@@ -26,6 +26,7 @@ from scipy.optimize import least_squares
 from scipy.stats import qmc
 
 from rover_hil.wheel.effects import get_effect
+from rover_hil.wheel.evaluate import WheelSoilResult
 from rover_hil.wheel.model import WheelModel
 
 from .dataset import Dataset
@@ -34,13 +35,17 @@ from .parameters import FitParameter, get_value, set_values
 _BAD_RESIDUAL = 1e3  # stands in for a NaN model output, so the optimiser backs away
 
 
-def channel_values(model: WheelModel, dataset: Dataset) -> dict[str, np.ndarray]:
-    result = model.evaluate(dataset.slip, dataset.load_N)
+def channels_of(result: WheelSoilResult) -> dict[str, np.ndarray]:
+    """A model result's measurable channels, by channel name."""
     return {
         "drawbar_pull_N": result.drawbar_pull_N,
         "torque_Nm": result.torque_Nm,
         "sinkage_m": result.sinkage_m,
     }
+
+
+def channel_values(model: WheelModel, dataset: Dataset) -> dict[str, np.ndarray]:
+    return channels_of(model.evaluate(dataset.slip, dataset.load_N))
 
 
 @dataclass(frozen=True)
@@ -382,4 +387,4 @@ def calibrate(problem: FitProblem, starts: Sequence[np.ndarray] | int = 1,
     return finish(problem, best.x, nfev=nfev, starts=len(start_list))
 
 
-__all__ = ["FitProblem", "FitResult", "Prior", "calibrate", "channel_values"]
+__all__ = ["FitProblem", "FitResult", "Prior", "calibrate", "channel_values", "channels_of"]
