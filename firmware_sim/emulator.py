@@ -27,7 +27,6 @@ from pathlib import Path
 from protocol.budget import can_budget
 from protocol.can import BOARD, DEFAULT_BITRATE
 from rover_hil.link.base import LinkError
-from rover_hil.link.can import BusPort, CanLink, open_bus_port
 from rover_hil.link.can_config import CanConfig
 from rover_hil.link.pacing import LinePacer
 from rover_hil.link.pty import PtyPort
@@ -38,7 +37,6 @@ from rover_hil.link.uart import BaudMismatch
 from .board import Board, wire_telemetry_limit_hz
 from .config import BoardConfig
 from .plant_link import PlantError, PlantLink
-from .slcan import SlcanAdapterBus
 
 IDLE_WAKEUP_S = 0.05  # longest the loop sleeps: how soon it notices a stop request
 
@@ -113,6 +111,11 @@ class BoardsLink:
 def open_boards_link(options: ServeOptions, lockstep: bool) -> BoardsLink:
     """The link the boards serve on; raises `LinkError` (one sentence) if it cannot open."""
     if options.link == "can":
+        # Only here: boards on a serial link never load python-can.
+        from rover_hil.link.can import BusPort, CanLink, open_bus_port
+
+        from .slcan import SlcanAdapterBus
+
         config = options.can
         if not config.names_a_bus:
             bitrate = config.bitrate or DEFAULT_BITRATE

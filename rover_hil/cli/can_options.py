@@ -11,7 +11,9 @@ from rover_hil.link.can_config import CanConfig
 def parse_bus_options(pairs: tuple[str, ...]) -> dict:
     """``KEY=VALUE`` pairs for the python-can interface; values as python-can's own config
     reads them (numbers, booleans, else text)."""
-    import can
+    if not pairs:
+        return {}
+    import can  # only now: a serial run never loads python-can
 
     options = {}
     for pair in pairs:
