@@ -25,10 +25,11 @@ from pathlib import Path
 
 import numpy as np
 
+from rover_hil.host.estimation.velocity import VELOCITY_SOURCES
 from rover_hil.reports.traction import estimates_against_truth
 from rover_hil.scenarios.run import start_emulator, stop_emulator
 
-SOURCES = ("external", "imu", "fused")
+SOURCES = tuple(VELOCITY_SOURCES)
 
 
 def run(folder: Path, terrain: str, source: str, seconds: float, seed: int) -> Path:

@@ -12,6 +12,8 @@ from pathlib import Path
 
 import click
 
+from rover_hil.host.estimation.velocity import VELOCITY_SOURCES
+
 from .options import controller_from, end_progress_line, show_progress
 
 
@@ -20,7 +22,7 @@ from .options import controller_from, end_progress_line, show_progress
               default=Path("demo-out"), show_default=True, help="Folder for the logs, plots and summary.")
 @click.option("--scenario", "scenario_name", default="fig12", show_default=True,
               help="A built-in scenario (fig12, fig12-steep, hump) or a scenario TOML file.")
-@click.option("--velocity-source", type=click.Choice(("external", "imu", "fused")),
+@click.option("--velocity-source", type=click.Choice(tuple(VELOCITY_SOURCES)),
               default="external", show_default=True,
               help="Travel-velocity source of the slip controller's slip estimate.")
 @click.option("--slip-target", type=click.FloatRange(0.0, 1.0, min_open=True, max_open=True),

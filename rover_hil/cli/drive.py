@@ -9,6 +9,7 @@ from pathlib import Path
 import click
 
 from rover_hil.host.control import CONTROLLERS
+from rover_hil.host.estimation.velocity import VELOCITY_SOURCES
 from rover_hil.host.recorder import BASE_COLUMNS
 
 from .can_options import can_bus_options, can_config_from
@@ -78,7 +79,7 @@ def _station_config(**kwargs):
                    "fig12-steep, hump or a TOML file); the boards must run its terrain.")
 @click.option("--slip-target", type=click.FloatRange(0.0, 1.0, min_open=True, max_open=True),
               default=None, help="Slip control: desired slip sd.")
-@click.option("--velocity-source", type=click.Choice(("external", "imu", "fused")), default=None,
+@click.option("--velocity-source", type=click.Choice(tuple(VELOCITY_SOURCES)), default=None,
               help="Slip control: where the travel velocity for the slip estimate comes from "
                    "(the external sensor, accelerometer integration, or a Kalman fusion of "
                    "accelerometer and wheel odometry).  [default: external]")
