@@ -293,6 +293,11 @@ class CanDecoder:
         the later segments of a message joined mid-way are counted as stray."""
 
     @property
+    def open_messages(self) -> int:
+        """Messages begun whose last segment has not come yet (at most one per type)."""
+        return len(self._partial)
+
+    @property
     def buffered_bytes(self) -> int:
         """Data bytes of messages whose last segment has not come yet."""
         return sum(len(piece) for _, _, pieces in self._partial.values() for piece in pieces)

@@ -142,7 +142,8 @@ def assert_recovered(decoder: CanDecoder, got: list[int], **expected: int) -> No
     counters = {c: getattr(decoder, c) for c in CAN_COUNTERS if c not in ("frames_ok", "can_frames")}
     assert counters == {c: 0 for c in counters} | expected
     assert decoder.frames_ok == len(got)
-    assert decoder.buffered_bytes == 0  # bounded state: nothing held once a message completed
+    # Bounded state: nothing held once a message completed.
+    assert decoder.open_messages == 0 and decoder.buffered_bytes == 0
 
 
 @pytest.mark.parametrize("k", range(SEGMENT_COUNT))
@@ -180,7 +181,7 @@ def test_swapped_segments(k: int) -> None:
     got = received(decoder, stream + telemetry(BAD + 1))
     assert got == [BAD + 1]
     assert decoder.stray_segments >= 1 and decoder.incomplete_messages <= 1
-    assert decoder.buffered_bytes == 0
+    assert decoder.open_messages == 0 and decoder.buffered_bytes == 0
 
 
 DLC_CASES = [(k, change) for k, frame in enumerate(telemetry(BAD)) for change in (-1, 1)
@@ -282,7 +283,7 @@ def test_any_damage_assembles_nothing_wrong_and_recovers(mutations) -> None:
     decoder = CanDecoder(HOST)
     got = received(decoder, stream + telemetry(BAD + 1))  # checks every message assembled
     assert got[-1] == BAD + 1 and set(got) <= {BAD - 2, BAD - 1, BAD, BAD + 1}
-    assert decoder.buffered_bytes == 0
+    assert decoder.open_messages == 0 and decoder.buffered_bytes == 0
     assert decoder.can_frames == len(stream) + SEGMENT_COUNT
 
 
