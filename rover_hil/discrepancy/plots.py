@@ -28,7 +28,7 @@ def _groups(result):
 
 def measured_vs_model(result, path: Path) -> Path:
     dataset = result.dataset
-    channels = result.baseline.problem.channels
+    channels = result.baseline.fit.problem.channels
     labels, names = _groups(result)
     fig, axes = plt.subplots(1, len(channels), figsize=(5.2 * len(channels), 4.2), squeeze=False)
     colors = plt.cm.viridis(np.linspace(0.0, 0.85, max(len(names), 1)))
@@ -43,7 +43,7 @@ def measured_vs_model(result, path: Path) -> Path:
             load = float(np.mean(dataset.load_N[labels == group]))
             ax.scatter(dataset.slip[sel], dataset.channels[channel][sel] * scale, s=16,
                        color=color, label=f"measured, {names[group]}")
-            for model, style in ((result.baseline.model, ":"), (result.final.model, "-")):
+            for model, style in ((result.baseline.fit.model, ":"), (result.final.fit.model, "-")):
                 r = model.evaluate(slip_grid, load)
                 values = {"drawbar_pull_N": r.drawbar_pull_N, "torque_Nm": r.torque_Nm,
                           "sinkage_m": r.sinkage_m}[channel]
@@ -53,7 +53,7 @@ def measured_vs_model(result, path: Path) -> Path:
             ax.scatter(held.slip[sel], held.channels[channel][sel] * scale, s=26,
                        marker="x", color="crimson", label="held out (never fitted)")
             for load in np.unique(np.round(held.load_N, 3)):
-                for model, style in ((result.baseline.model, ":"), (result.final.model, "-")):
+                for model, style in ((result.baseline.fit.model, ":"), (result.final.fit.model, "-")):
                     r = model.evaluate(slip_grid, load)
                     values = {"drawbar_pull_N": r.drawbar_pull_N, "torque_Nm": r.torque_Nm,
                               "sinkage_m": r.sinkage_m}[channel]
@@ -73,13 +73,13 @@ def measured_vs_model(result, path: Path) -> Path:
 
 def residuals(result, path: Path) -> Path:
     dataset = result.dataset
-    channels = result.baseline.problem.channels
+    channels = result.baseline.fit.problem.channels
     fig, axes = plt.subplots(len(channels), 2, figsize=(10, 3.0 * len(channels)), squeeze=False)
     for row, channel in enumerate(channels):
         scale, label = _SCALE[channel]
         mask = np.isfinite(dataset.channels[channel])
-        for fit, color, name in ((result.baseline, "tab:gray", "baseline"),
-                                 (result.final, "tab:blue", "final")):
+        for fit, color, name in ((result.baseline.fit, "tab:gray", "baseline"),
+                                 (result.final.fit, "tab:blue", "final")):
             r = fit.residuals()[channel] * scale
             axes[row][0].scatter(dataset.slip[mask], r, s=14, color=color, alpha=0.8, label=name)
             axes[row][1].scatter(dataset.load_N[mask], r, s=14, color=color, alpha=0.8, label=name)

@@ -15,10 +15,11 @@ import numpy as np
 from rover_hil.wheel.effects import LIBRARY, get_effect
 from rover_hil.wheel.model import WheelModel
 
-from .calibrate import FitResult, channel_values
+from .calibrate import channel_values
 from .candidates import Candidate
 from .dataset import Dataset
-from .diagnostics import CrossValidation, Grouping
+from .detect import Assessment
+from .diagnostics import Grouping
 from .noise import NoiseEstimate
 from .parameters import fit_parameter, get_value
 from .settings import Settings
@@ -30,18 +31,14 @@ class DiscrepancyResult:
     dataset: Dataset
     held_out: Dataset | None
     start_model: WheelModel
-    baseline: FitResult
-    baseline_cv: CrossValidation
-    final: FitResult
-    final_cv: CrossValidation
+    # The baseline and final fits, each with its cross-validation, misfit detection and
+    # localised residuals.
+    baseline: Assessment
+    final: Assessment
     accepted: list[Candidate]
     candidates: list[Candidate]
     noise: dict[str, NoiseEstimate]
     grouping: Grouping
-    detection: dict
-    localisation: dict
-    final_localisation: dict
-    final_detection: dict
     ambiguity: dict | None
     unexplained: dict | None
     settings: Settings
@@ -52,7 +49,7 @@ class DiscrepancyResult:
     def final_model(self) -> WheelModel:
         """The improved model, carrying its calibration (for use as a prior) and, for
         every soil effect tested and not added, what these data said about its value."""
-        record = self.final.calibration_record()
+        record = self.final.fit.calibration_record()
         estimates = {}
         for c in sorted(self.candidates, key=lambda c: c.round):
             if c.accepted or get_effect(c.name).scope != "soil" or c.partner:
@@ -60,33 +57,34 @@ class DiscrepancyResult:
             # The joint record (soil and effect together): on the same soil, a later run
             # must agree with the combination these data pinned down, not just the effect.
             estimates[c.name] = c.fit.calibration_record()
-        accepted = {n for n, _ in self.final.model.effects}
+        accepted = {n for n, _ in self.final.fit.model.effects}
         record["effect_estimates"] = {k: v for k, v in estimates.items() if k not in accepted}
         start = self.start_model.parameters.name
         parameters = replace(
-            self.final.model.parameters,
+            self.final.fit.model.parameters,
             name=start if start.startswith("calibrated") else f"calibrated from {start}",
             description=(f"soil calibrated by rover-hil discrepancy on {self.dataset.source} "
                          f"({self.dataset.n_points} points), starting from {start}; verdict "
                          f"{self.verdict}"),
         )
-        return replace(self.final.model, parameters=parameters, calibration=record)
+        return replace(self.final.fit.model, parameters=parameters, calibration=record)
 
     def held_out_rmse(self, model: WheelModel) -> dict[str, float] | None:
         if self.held_out is None:
             return None
-        return _rmse(model, self.held_out, self.baseline.problem.channels)
+        return _rmse(model, self.held_out, self.baseline.fit.problem.channels)
 
     def parameter_shifts(self) -> list[dict]:
         rows = []
-        base_values = self.baseline.values()
-        final_values = self.final.values()
+        baseline, final = self.baseline.fit, self.final.fit
+        base_values = baseline.values()
+        final_values = final.values()
         for name, before in base_values.items():
             if name in LIBRARY or name not in final_values:
                 continue
             after = final_values[name]
-            se = self.baseline.standard_error(name)
-            se_after = self.final.standard_error(name)
+            se = baseline.standard_error(name)
+            se_after = final.standard_error(name)
             combined = math.hypot(se, se_after) if np.isfinite(se) and np.isfinite(se_after) \
                 else math.nan
             rows.append({
@@ -94,9 +92,9 @@ class DiscrepancyResult:
                 "unit": fit_parameter(name).unit,
                 "start": get_value(self.start_model, name),
                 "baseline": before,
-                "baseline_ci": list(self.baseline.confidence_interval(name)),
+                "baseline_ci": list(baseline.confidence_interval(name)),
                 "final": after,
-                "final_ci": list(self.final.confidence_interval(name)),
+                "final_ci": list(final.confidence_interval(name)),
                 "shift": after - before,
                 "relative_shift": (after - before) / before if before else None,
                 "shift_in_sigma": ((after - before) / combined
@@ -105,14 +103,15 @@ class DiscrepancyResult:
         return rows
 
     def summary(self) -> dict:
-        channels = self.baseline.problem.channels
+        channels = self.baseline.fit.problem.channels
         start_fit = _rmse(self.start_model, self.dataset, channels)
         start_holdout = (self.held_out_rmse(self.start_model) if self.held_out is not None
                          else start_fit)
         holdout_kind = ("rows" if self.held_out is not None
                         else f"cross-validation by {self.grouping.kind}")
 
-        def block(fit: FitResult, cv: CrossValidation, detection: dict) -> dict:
+        def block(assessment: Assessment) -> dict:
+            fit, cv, detection = assessment.fit, assessment.cv, assessment.detection
             return {
                 "effects": [{"name": n, "value": v} for n, v in fit.model.effects],
                 "rmse": fit.rmse(),
@@ -141,17 +140,17 @@ class DiscrepancyResult:
             "candidates": [c.to_dict() for c in _ranked(self.candidates)],
             "start": {"name": self.start_model.parameters.name, "rmse": start_fit,
                       "holdout_rmse": start_holdout},
-            "baseline": block(self.baseline, self.baseline_cv, self.detection),
-            "final": block(self.final, self.final_cv, self.final_detection),
+            "baseline": block(self.baseline),
+            "final": block(self.final),
             "holdout": {"kind": holdout_kind,
                         "n_points": (self.held_out.n_points if self.held_out is not None
                                      else self.dataset.n_points),
                         "groups": [self.grouping.names[k] for k in sorted(self.grouping.names)]},
             "parameter_shifts": self.parameter_shifts(),
             "noise": [self.noise[c].to_dict(c) for c in channels],
-            "detection": self.detection,
-            "localisation": self.localisation["flagged"][:12],
-            "final_localisation": self.final_localisation["flagged"][:12],
+            "detection": self.baseline.detection,
+            "localisation": self.baseline.localisation["flagged"][:12],
+            "final_localisation": self.final.localisation["flagged"][:12],
             "ambiguous": self.ambiguity,
             "unexplained": self.unexplained,
             "data": {"source": self.dataset.source, "n_points": self.dataset.n_points,
@@ -159,7 +158,7 @@ class DiscrepancyResult:
                      "slip_range": [float(self.dataset.slip.min()), float(self.dataset.slip.max())],
                      "load_range_N": [float(self.dataset.load_N.min()),
                                       float(self.dataset.load_N.max())]},
-            "settings": {"soil_parameters": list(self.baseline.problem.names),
+            "settings": {"soil_parameters": list(self.baseline.fit.problem.names),
                          "soil_mode": self.settings.soil_mode,
                          "library": [c for c in (self.settings.library or LIBRARY)],
                          "accept_delta_bic": self.settings.accept_delta_bic,

@@ -78,10 +78,7 @@ def run_discrepancy(dataset: Dataset, start_model: WheelModel,
     timings["total"] = time.perf_counter() - t_start
     return DiscrepancyResult(
         verdict=verdict, dataset=dataset, held_out=held_out, start_model=start_model,
-        baseline=baseline.fit, baseline_cv=baseline.cv, final=final.fit, final_cv=final.cv,
-        accepted=naming.accepted, candidates=naming.candidates, noise=noise, grouping=grouping,
-        detection=baseline.detection, localisation=baseline.localisation,
-        final_localisation=final.localisation, final_detection=final.detection,
-        ambiguity=naming.ambiguity, unexplained=unexplained, settings=settings,
-        timings=timings, messages=setup.messages + naming.messages,
+        baseline=baseline, final=final, accepted=naming.accepted, candidates=naming.candidates,
+        noise=noise, grouping=grouping, ambiguity=naming.ambiguity, unexplained=unexplained,
+        settings=settings, timings=timings, messages=setup.messages + naming.messages,
     )

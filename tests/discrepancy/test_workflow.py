@@ -20,7 +20,7 @@ def test_no_hidden_effect_adds_nothing():
     summary = result.summary()
     assert summary["verdict"] == "none"
     assert summary["effects"] == []
-    assert result.final is result.baseline
+    assert result.final.fit is result.baseline.fit
     assert set(summary) >= REQUIRED_SUMMARY_KEYS
     for block in ("baseline", "final"):
         assert set(summary[block]["rmse"]) == {"drawbar_pull_N", "torque_Nm", "sinkage_m"}
@@ -113,7 +113,7 @@ def test_held_out_rows_are_never_used_in_fitting():
     corrupted.channels["drawbar_pull_N"][:] += 100.0
     a = run_discrepancy(fit_part, WheelModel(), held)
     b = run_discrepancy(fit_part, WheelModel(), corrupted)
-    assert a.final.values() == b.final.values()
+    assert a.final.fit.values() == b.final.fit.values()
     assert a.verdict == b.verdict == "named"
     sa, sb = a.summary(), b.summary()
     assert sa["final"]["holdout_rmse"]["drawbar_pull_N"] < sa["baseline"]["holdout_rmse"][
