@@ -10,6 +10,7 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
+from .calibrate import channels_of  # noqa: E402
 from .noise import load_groups  # noqa: E402
 
 _SCALE = {"sinkage_m": (1e3, "sinkage [mm]"), "drawbar_pull_N": (1.0, "drawbar pull [N]"),
@@ -44,9 +45,7 @@ def measured_vs_model(result, path: Path) -> Path:
             ax.scatter(dataset.slip[sel], dataset.channels[channel][sel] * scale, s=16,
                        color=color, label=f"measured, {names[group]}")
             for model, style in ((result.baseline.fit.model, ":"), (result.final.fit.model, "-")):
-                r = model.evaluate(slip_grid, load)
-                values = {"drawbar_pull_N": r.drawbar_pull_N, "torque_Nm": r.torque_Nm,
-                          "sinkage_m": r.sinkage_m}[channel]
+                values = channels_of(model.evaluate(slip_grid, load))[channel]
                 ax.plot(slip_grid, values * scale, style, color=color, lw=1.4)
         if held is not None and channel in held.channels:
             sel = np.isfinite(held.channels[channel])
@@ -54,9 +53,7 @@ def measured_vs_model(result, path: Path) -> Path:
                        marker="x", color="crimson", label="held out (never fitted)")
             for load in np.unique(np.round(held.load_N, 3)):
                 for model, style in ((result.baseline.fit.model, ":"), (result.final.fit.model, "-")):
-                    r = model.evaluate(slip_grid, load)
-                    values = {"drawbar_pull_N": r.drawbar_pull_N, "torque_Nm": r.torque_Nm,
-                              "sinkage_m": r.sinkage_m}[channel]
+                    values = channels_of(model.evaluate(slip_grid, load))[channel]
                     ax.plot(slip_grid, values * scale, style, color="crimson", lw=1.2)
         ax.set_xlabel("slip")
         ax.set_ylabel(label)
