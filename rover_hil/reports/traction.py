@@ -1,7 +1,7 @@
 """What a traction-control run did, from the plant's ground-truth log: metrics, the
 paper's Fig. 12 picture, the other panels and a summary table.
 
-The truth log (``rover_hil.plant.process.TRUTH_COLUMNS``) is written by the plant and
+The truth log (``rover_hil.plant.truth.TRUTH_COLUMNS``) is written by the plant and
 never crosses the host link, so these numbers judge the controller, not its estimator.
 """
 
