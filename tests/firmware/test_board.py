@@ -9,7 +9,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from firmware_sim.board import Board, wire_time, wrap_i32
+from firmware_sim.board import wire_time, wrap_i32
 from firmware_sim.config import BoardConfig
 from protocol import (
     MESSAGES,
@@ -22,10 +22,8 @@ from protocol import (
     encode,
 )
 from protocol.framing import encode_frame
-from rover_hil.link.memory import memory_ports
-from rover_hil.link.serial import ERROR_COUNTERS, SerialLink
-from rover_hil.plant.build import build_rover
-from rover_hil.plant.server import InProcessPlant
+from rover_hil.link.serial import ERROR_COUNTERS
+from tests.harness import boards_on_a_cable
 
 SET_DUTY_ID = MESSAGES["SET_DUTY"].type_id
 
@@ -34,12 +32,10 @@ class Harness:
     """A board with its output decoded."""
 
     def __init__(self, max_rate: float | None = None, **config):
-        self.wire, boards_end = memory_ports()
-        self.link = SerialLink(boards_end)
+        self.wire, self.board = boards_on_a_cable(BoardConfig(**config),
+                                                  max_telemetry_rate_hz=max_rate)
+        self.link, self.plant = self.board.link, self.board.plant
         self.decoder = FrameDecoder()
-        self.plant = InProcessPlant(build_rover({"kind": "flat"}))
-        self.board = Board(BoardConfig(**config), self.plant, self.link, now=0.0,
-                           max_telemetry_rate_hz=max_rate)
         self.seq = 0
 
     def send(self, name: str, fields: dict, now: float = 0.0) -> list:

@@ -12,7 +12,7 @@ import sys
 
 from rover_hil.wheel.model import WheelModel
 from rover_hil.wheel.options import ModelOptions
-from tests.link.conftest import emulator, read_log, run_drive  # noqa: F401 - the fixture
+from tests.harness import read_log, run_drive
 
 GROUSER_MODEL = WheelModel(effects=(("grouser", 0.02), ("bulldozing", 1e4)))
 

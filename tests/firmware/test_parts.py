@@ -15,15 +15,14 @@ from firmware_sim.sensors import SensorModels
 from protocol import FrameDecoder, encode
 from rover_hil.link.pacing import LinePacer
 from rover_hil.link.uart import resample
-from rover_hil.plant.build import build_rover
-from rover_hil.plant.server import InProcessPlant
+from tests.harness import flat_plant
 
 BYTE_115200 = 10 / 115_200
 
 
 @pytest.fixture(scope="module")
 def plant_sample():
-    plant = InProcessPlant(build_rover({"kind": "flat"}))
+    plant = flat_plant()
     plant.step([(500, (0.5,) * 4)], (0.2, -0.2, 0.0, 0.0))
     return plant.sample
 

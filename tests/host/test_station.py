@@ -9,7 +9,6 @@ import time
 import numpy as np
 import pytest
 
-from firmware_sim.board import Board
 from firmware_sim.config import BoardConfig
 from protocol import MESSAGES, WHEELS, Frame, decode, encode
 from rover_hil.host.control import ConstantDuty
@@ -17,11 +16,9 @@ from rover_hil.host.observation import observation_from
 from rover_hil.host.recorder import Recorder
 from rover_hil.host.station import Station, StationConfig, StationError
 from rover_hil.link.base import LinkError
-from rover_hil.link.memory import memory_ports
 from rover_hil.link.serial import SerialLink, open_serial
 from rover_hil.link.serial_port import SerialPort
-from rover_hil.plant.build import build_rover
-from rover_hil.plant.server import InProcessPlant
+from tests.harness import boards_on_a_cable, flat_plant
 
 
 def _telemetry(**overrides) -> dict:
@@ -54,12 +51,10 @@ class BoardsInProcess(SerialLink):
     each poll first lets the boards handle what the station sent."""
 
     def __init__(self, board_config: BoardConfig | None = None, truth_stream=None):
-        host_end, boards_end = memory_ports()
+        host_end, self.board = boards_on_a_cable(board_config or BoardConfig(time_mode="lockstep"),
+                                                 flat_plant(truth_stream), time.monotonic())
         super().__init__(host_end)
-        self.boards = SerialLink(boards_end)
-        self.board = Board(board_config or BoardConfig(time_mode="lockstep"),
-                           InProcessPlant(build_rover({"kind": "flat"}), truth_stream),
-                           self.boards, time.monotonic())
+        self.boards = self.board.link
 
     def poll(self, timeout_s: float):
         for arrived_at, item in self.boards.poll(0.0):

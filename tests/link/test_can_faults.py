@@ -12,8 +12,7 @@ from rover_hil.host.station import Station, StationConfig
 from rover_hil.link.can import BusPort, CanLink, open_can_bus
 from rover_hil.link.can_config import CanConfig
 from rover_hil.link.faults import CanFaults, FaultyBus
-
-from .conftest import clean_identify_exchange
+from tests.harness import clean_identify_exchange
 
 FAULTS = CanFaults(drop=0.005, truncate=0.005, duplicate=0.02, swap=0.005)
 

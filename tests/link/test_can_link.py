@@ -15,8 +15,8 @@ import pytest
 
 from protocol import MESSAGES, CanDecoder, can_budget
 from protocol.can import HOST, message_segments
+from tests.harness import read_log, run_cli, run_drive
 
-from .conftest import read_log, run_cli, run_drive
 from .test_traction import run_demo
 
 DBC = Path(__file__).resolve().parents[2] / "protocol" / "rover.dbc"

@@ -13,8 +13,7 @@ import pytest
 from protocol import FrameDecoder, encode
 from rover_hil.link.pty import PtyPort
 from rover_hil.link.serial_port import SerialPort
-
-from .conftest import process_gone, run_cli, run_drive, wait_until
+from tests.harness import process_gone, run_cli, run_drive, wait_until
 
 
 def _one_sentence_error(result: subprocess.CompletedProcess, *needles: str) -> str:
@@ -168,7 +167,7 @@ def test_drive_wants_exactly_one_of_port_and_ready_file(tmp_path):
 
 
 def test_a_board_that_goes_away_mid_run_is_one_sentence(emulator, tmp_path):
-    from .conftest import DRIVE
+    from tests.harness import DRIVE
 
     board = emulator(lockstep=True)
     log = tmp_path / "run.csv"

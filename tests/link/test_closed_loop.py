@@ -11,8 +11,7 @@ import pytest
 
 from protocol import MESSAGES
 from rover_hil.host.recorder import log_columns
-
-from .conftest import read_log, run_drive
+from tests.harness import read_log, run_drive
 
 
 def _drive(port: str, log, *extra: str) -> dict:
@@ -105,7 +104,7 @@ def test_the_host_can_disconnect_and_reconnect(emulator, tmp_path):
     import subprocess
     import time
 
-    from .conftest import DRIVE, wait_until
+    from tests.harness import DRIVE, wait_until
 
     board = emulator(lockstep=True)
     first = _drive(board.port, tmp_path / "first.csv", "--duration", "1")

@@ -10,8 +10,7 @@ from rover_hil.host.station import Station, StationConfig
 from rover_hil.link.faults import Corruption, NoisyLine
 from rover_hil.link.serial import ERROR_COUNTERS, SerialLink
 from rover_hil.link.serial_port import SerialPort
-
-from .conftest import clean_identify_exchange, read_log
+from tests.harness import clean_identify_exchange, read_log
 
 
 @pytest.mark.parametrize("seed", [1, 2])

@@ -12,8 +12,7 @@ import numpy as np
 import pytest
 
 from rover_hil.reports.traction import estimates_against_truth
-
-from .conftest import CLI, read_log, run_drive
+from tests.harness import CLI, read_log, run_drive
 
 METRIC_KEYS = ("max_slip", "time_slip_above_0_9_s", "distance_m", "final_sinkage_m", "energy_J")
 

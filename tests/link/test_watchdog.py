@@ -12,8 +12,7 @@ from rover_hil.host.control import ConstantDuty, SpeedController
 from rover_hil.host.recorder import Recorder
 from rover_hil.host.station import Station, StationConfig
 from rover_hil.link.serial import open_serial
-
-from .conftest import read_log
+from tests.harness import read_log
 
 DUTY = {f"duty_{w}": 0.8 for w in WHEELS} | {f"steer_setpoint_{w}_rad": 0.0 for w in WHEELS}
 

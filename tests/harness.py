@@ -1,11 +1,12 @@
-"""Emulators (``python -m rover_hil emulate``) and host CLIs as real separate processes."""
+"""What the tests drive the harness with: emulators (``python -m rover_hil emulate``) and
+host CLIs as real separate processes, and emulated boards in the test's own process at
+one end of an in-memory cable. The ``emulator`` fixture (tests/conftest.py) starts the
+processes."""
 
 from __future__ import annotations
 
-import contextlib
 import csv
 import json
-import os
 import signal
 import subprocess
 import sys
@@ -13,8 +14,12 @@ import time
 from dataclasses import dataclass
 from pathlib import Path
 
-import pytest
-
+from firmware_sim.board import Board
+from firmware_sim.config import BoardConfig
+from rover_hil.link.memory import memory_ports
+from rover_hil.link.serial import SerialLink
+from rover_hil.plant.build import build_rover
+from rover_hil.plant.server import InProcessPlant
 from rover_hil.scenarios.run import process_gone
 
 # The first start on a machine compiles the plant (numba, ~10 s); a loaded CI machine
@@ -25,7 +30,7 @@ CLI = [sys.executable, "-c", "from rover_hil.cli import main; main()"]
 DRIVE = [sys.executable, "-m", "rover_hil", "drive"]
 
 
-def _gone_within(pid: int, timeout_s: float) -> bool:
+def gone_within(pid: int, timeout_s: float) -> bool:
     deadline = time.monotonic() + timeout_s
     while not process_gone(pid):
         if time.monotonic() > deadline:
@@ -82,49 +87,6 @@ class EmulatorProcess:
         return json.loads((self.folder / "stats.json").read_text())
 
 
-@pytest.fixture
-def emulator(tmp_path):
-    """Start emulators: ``emulator(*extra_args, lockstep=True, pace=False, name=...)``.
-    Every one is stopped at teardown, and its plant must be gone afterwards."""
-    started: list[EmulatorProcess] = []
-
-    def start(*extra: str, lockstep: bool = True, pace: bool = False, seed: int = 0,
-              terrain: str = "flat", name: str | None = None, pty: bool = True) -> EmulatorProcess:
-        folder = tmp_path / (name or f"emulator{len(started)}")
-        folder.mkdir()
-        ready = folder / "ready.json"
-        command = [sys.executable, "-m", "rover_hil", "emulate", *(["--pty"] if pty else []),
-                   "--lockstep" if lockstep else "--realtime", "--pace" if pace else "--no-pace",
-                   "--seed", str(seed), "--terrain", terrain,
-                   "--truth-log", str(folder / "truth.csv"), "--ready-file", str(ready),
-                   "--stats-file", str(folder / "stats.json"), *extra]
-        with open(folder / "emulator.log", "w") as console:
-            process = subprocess.Popen(command, stdout=console, stderr=subprocess.STDOUT,
-                                       stdin=subprocess.DEVNULL)
-        handle = EmulatorProcess(process, folder, {})
-        started.append(handle)
-        deadline = time.monotonic() + START_TIMEOUT_S
-        while not ready.exists():
-            if process.poll() is not None:
-                raise AssertionError(f"emulator exited during start-up:\n{handle.output()}")
-            if time.monotonic() > deadline:
-                raise AssertionError(f"emulator not ready in {START_TIMEOUT_S} s:\n{handle.output()}")
-            time.sleep(0.01)
-        handle.info = json.loads(ready.read_text())
-        return handle
-
-    yield start
-    failures = []
-    for handle in started:
-        with contextlib.suppress(AssertionError):
-            handle.stop()
-        if handle.info and not _gone_within(handle.plant_pid, 15.0):
-            failures.append(handle.plant_pid)
-            with contextlib.suppress(ProcessLookupError):
-                os.kill(handle.plant_pid, signal.SIGKILL)
-    assert not failures, f"plant processes outlived their emulators: {failures}"
-
-
 def run_cli(*args: str, timeout_s: float = 120.0) -> subprocess.CompletedProcess:
     return subprocess.run([*CLI, *args], capture_output=True, text=True, timeout=timeout_s,
                           stdin=subprocess.DEVNULL)
@@ -148,3 +110,19 @@ def clean_identify_exchange(link, recorder, timeout_s: float = 30.0) -> None:
     deadline = time.monotonic() + timeout_s
     while recorder.rx_by_type.get("IDENTIFY_RESPONSE", 0) < 2 and time.monotonic() < deadline:
         recorder.received(link.poll(0.5))
+
+
+def flat_plant(truth_stream=None) -> InProcessPlant:
+    """The plant on flat ground, in this process."""
+    return InProcessPlant(build_rover({"kind": "flat"}), truth_stream)
+
+
+def boards_on_a_cable(config: BoardConfig, plant=None, now: float = 0.0,
+                      **board_options) -> tuple:
+    """Emulated boards in this process (on `flat_plant` unless ``plant`` is given) at one
+    end of an in-memory cable: (the host's end of the cable, the `Board`, whose ``link``
+    is the boards' `SerialLink`)."""
+    host_end, boards_end = memory_ports()
+    board = Board(config, plant if plant is not None else flat_plant(), SerialLink(boards_end),
+                  now, **board_options)
+    return host_end, board
