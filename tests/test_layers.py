@@ -126,3 +126,11 @@ def test_the_top_level_stays_as_the_design_names_it():
     top = {line.split("/")[0] for line in tracked.stdout.splitlines() if not line.startswith(".")}
     assert top <= {"pyproject.toml", "rover_hil", "firmware_sim", "protocol", "tests",
                    "README.md", "docs", "benchmarks", "tools"}, top
+
+
+def test_every_package_folder_is_a_package():
+    """A folder of modules without an ``__init__.py`` is a namespace package, which
+    setuptools may or may not ship depending on its settings: every one has one."""
+    folders = {path.parent for _, path, _ in MODULES}
+    missing = sorted(str(f.relative_to(ROOT)) for f in folders if not (f / "__init__.py").exists())
+    assert not missing, missing

@@ -11,16 +11,25 @@ from click.testing import CliRunner
 
 from rover_hil.cli import main
 from rover_hil.wheel.errors import ModelFileError
-from rover_hil.wheel.evaluate import WheelSoilResult
+from rover_hil.wheel.evaluate import WheelSoilResult, evaluate_arrays
 from rover_hil.wheel.model import WheelModel, load_model
 from rover_hil.wheel.options import ModelOptions
+from rover_hil.wheel.parameters import PAPER_DRY_SAND
 
 SLIP = np.linspace(-0.3, 0.9, 7)
 
 
 def test_without_effects_it_is_the_plain_model():
+    """The kernel on the paper's dry sand, its inputs written out here (cohesion in kPa,
+    effect inputs left neutral), not through the model's own mapping."""
+    soil, wheel = PAPER_DRY_SAND.soil, PAPER_DRY_SAND.wheel
     got = WheelModel().evaluate(SLIP, 24.5)
-    want = WheelModel().evaluate(SLIP, 24.5)
+    want = evaluate_arrays(
+        slip=SLIP, load_N=24.5, radius_m=wheel.radius_m, width_m=wheel.width_m,
+        shear_radius_m=wheel.radius_m, cohesion_Pa=soil.cohesion * 1e3,
+        friction_angle_rad=soil.friction_angle_rad, shear_deformation_m=soil.shear_deformation_m,
+        kc_N_m_n1=soil.kc_N_m_n1, kphi_N_m_n2=soil.kphi_N_m_n2, n=soil.n, c1=soil.c1,
+        c2_m=soil.c2_m, c3=soil.c3)
     assert isinstance(got, WheelSoilResult)
     np.testing.assert_array_equal(got.drawbar_pull_N, want.drawbar_pull_N)
     np.testing.assert_array_equal(got.sinkage_m, want.sinkage_m)
