@@ -101,7 +101,7 @@ def get_value(model: WheelModel, name: str) -> float:
     if name == "cohesion_Pa":
         return soil.cohesion * COHESION_UNITS[model.options.cohesion_unit]
     if name == "bekker_modulus_N_m_n2":
-        return soil.kc_N_m_n1 / wheel.width_m + soil.kphi_N_m_n2
+        return soil.bekker_modulus_N_m_n2(wheel.width_m)
     if name in ("shear_deformation_m", "n", "c1", "c2_m", "c3"):
         return getattr(soil, name)
     return model.effect_value(name)
@@ -118,7 +118,7 @@ def set_values(model: WheelModel, values: dict[str, float]) -> WheelModel:
         elif name == "cohesion_Pa":
             changes["cohesion"] = value / COHESION_UNITS[model.options.cohesion_unit]
         elif name == "bekker_modulus_N_m_n2":
-            current = soil.kc_N_m_n1 / width + soil.kphi_N_m_n2
+            current = soil.bekker_modulus_N_m_n2(width)
             scale = value / current if current > 0 else 1.0
             changes["kc_N_m_n1"] = soil.kc_N_m_n1 * scale
             changes["kphi_N_m_n2"] = soil.kphi_N_m_n2 * scale if current > 0 else value

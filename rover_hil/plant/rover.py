@@ -156,7 +156,7 @@ class Rover:
         self._codes = np.array(self.options.codes(), dtype=np.int64)
         self._terrain = self.terrain.arrays()
         self._table = np.stack(static_table(
-            soil.kc_N_m_n1 / wheel.width_m + soil.kphi_N_m_n2, wheel.radius_m, wheel.width_m,
+            soil.bekker_modulus_N_m_n2(wheel.width_m), wheel.radius_m, wheel.width_m,
             soil.n, self._codes[3], GL_STATIC_NODES, GL_STATIC_WEIGHTS))
         self._duty = np.zeros(4)
         self._steer = np.zeros(4)

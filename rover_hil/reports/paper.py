@@ -95,7 +95,7 @@ def fig4(parameters: ParameterSet = PAPER_DRY_SAND) -> Figure:
     columns = {"pressure_Pa": pressure}
     notes = []
     for width in FIG4_WIDTHS_M:
-        modulus = soil.kc_N_m_n1 / width + soil.kphi_N_m_n2
+        modulus = soil.bekker_modulus_N_m_n2(width)
         sinkage = (pressure / modulus) ** (1.0 / soil.n)
         columns[f"sinkage_m_b{width * 1000:.0f}mm"] = sinkage
         notes.append(f"b = {width * 1000:.0f} mm: {sinkage[-1] * 1000:.1f} mm at 3000 Pa")

@@ -48,6 +48,11 @@ class SoilParameters:
     c2_m: float
     c3: float
 
+    def bekker_modulus_N_m_n2(self, width_m: float) -> float:
+        """kc/b + kφ: the modulus of Bekker's pressure–sinkage law p = (kc/b + kφ)·zⁿ,
+        eq. (9), for a contact ``width_m`` wide."""
+        return self.kc_N_m_n1 / width_m + self.kphi_N_m_n2
+
 
 @dataclass(frozen=True)
 class WheelGeometry:
