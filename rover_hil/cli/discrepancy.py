@@ -17,7 +17,7 @@ from rover_hil.discrepancy.dataset import (
 )
 from rover_hil.discrepancy.errors import DiscrepancyError
 from rover_hil.discrepancy.parameters import SOIL_PARAMETERS
-from rover_hil.discrepancy.report import jsonable, write_outputs
+from rover_hil.discrepancy.report import check_out_dir, jsonable, load_rig, write_outputs
 from rover_hil.discrepancy.workflow import Settings, run_discrepancy
 from rover_hil.wheel.effects import LIBRARY
 from rover_hil.wheel.errors import WheelModelError
@@ -121,6 +121,10 @@ def _starting_model(ctx, params_name: str | None, flags: dict, radius, width) ->
 @click.option("--bound", "bounds", multiple=True, metavar="NAME=LO:HI",
               help="Plausible range of a soil parameter for the soil measured, in place of the "
                    "library's generic one (repeatable), e.g. cohesion_Pa=0:1000 for a dry sand.")
+@click.option("--rig", "rig_file", default=None, metavar="FILE",
+              type=click.Path(dir_okay=False, path_type=Path),
+              help="The rig.json of an earlier run on the same test bed: its instrument "
+                   "effects (sensor offsets) are tested here within that run's uncertainty.")
 @click.option("--effects", "effect_names", multiple=True, metavar="NAMES",
               help="Library effects to test (comma-separated); default all "
                    "(see rover-hil effects).")
@@ -142,8 +146,8 @@ def _starting_model(ctx, params_name: str | None, flags: dict, radius, width) ->
 @click.option("--quiet", is_flag=True, help="No progress messages.")
 @click.pass_context
 def discrepancy(ctx, data, columns, where, holdout, params_name, soil_mode, calibrate_names,
-                bounds, effect_names, noise, wheel_radius, wheel_width, starts, out_dir, no_plots,
-                as_json, quiet, **flags):
+                bounds, rig_file, effect_names, noise, wheel_radius, wheel_width, starts, out_dir,
+                no_plots, as_json, quiet, **flags):
     """Find where the wheel model and the measurements in DATA disagree, name the missing
     effect, add it, and show the gap shrink.
 
@@ -161,9 +165,12 @@ def discrepancy(ctx, data, columns, where, holdout, params_name, soil_mode, cali
           --wheel-radius 0.058 --wheel-width 0.05 --out out/smooth
       rover-hil discrepancy cmu.csv --columns drawbar_pull_N=Fx_drawbar_N,load_N=Fz_load_N \\
           --where wheel=grouser --where beta_deg=0 --where 'slip>-0.05' \\
-          --params out/smooth/model.json --out out/grouser
+          --params out/smooth/model.json --rig out/smooth/rig.json --out out/grouser
     """
     try:
+        # Before any fitting: a folder that cannot be written fails now, not after the fit.
+        check_out_dir(out_dir)
+        rig = load_rig(rig_file) if rig_file is not None else {}
         mapping = {}
         for text in columns:
             mapping.update(parse_column_mapping(text))
@@ -206,7 +213,7 @@ def discrepancy(ctx, data, columns, where, holdout, params_name, soil_mode, cali
     settings = Settings(
         soil_parameters=soil_names, bounds=_parse_bounds(bounds), library=library,
         soil_mode=soil_mode,
-        noise=_parse_noise(noise), starts=starts,
+        noise=_parse_noise(noise), starts=starts, rig=rig,
         progress=None if quiet else (lambda message: click.echo(message, err=True)),
     )
     try:
@@ -215,8 +222,12 @@ def discrepancy(ctx, data, columns, where, holdout, params_name, soil_mode, cali
         raise click.ClickException(str(exc)) from None
     extra = {"command": {"data": str(data), "where": list(where), "holdout": list(holdout),
                          "columns": list(columns), "params": params_name or "paper-dry-sand",
-                         "bounds": list(bounds)}}
-    summary = write_outputs(result, out_dir, plots=not no_plots, extra=extra)
+                         "bounds": list(bounds),
+                         "rig": None if rig_file is None else str(rig_file)}}
+    try:
+        summary = write_outputs(result, out_dir, plots=not no_plots, extra=extra)
+    except _USER_ERRORS as exc:
+        raise click.ClickException(str(exc)) from None
     if as_json:
         click.echo(json.dumps(jsonable(summary), indent=1))
     else:

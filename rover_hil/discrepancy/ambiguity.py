@@ -36,7 +36,8 @@ def find_ambiguity(current: FitResult, passing: list[Candidate], round_no: int, 
             or (gap < settings.strong_delta_bic and cosine >= settings.same_signature_cosine)):
         return None
     joint = fit_with(current, [best.name, rival.name],
-                     starts=[np.append(best.fit.u, rival.fit.u[-1])], estimates=estimates)
+                     starts=[np.append(best.fit.u, rival.fit.u[-1])], estimates=estimates,
+                     rig=settings.rig)
     if best.bic - joint.bic >= settings.accept_delta_bic:
         return None  # they add up: the next round takes the second
     best.reasons.append(f"ambiguous with {rival.name}")

@@ -78,6 +78,19 @@ def prepare(dataset: Dataset, start_model: WheelModel, settings: Settings) -> Se
         raise DiscrepancyError(f"bounds for unknown soil parameters {unknown}; known: "
                                f"{', '.join(SOIL_PARAMETERS)}")
     free = [settings.soil_parameter(n) for n in soil] + [effect_parameter(n) for n in existing]
+    n_values = int(sum(np.isfinite(dataset.channels[c]).sum() for c in channels))
+    if n_values <= len(free):
+        raise DiscrepancyError(
+            f"{dataset.source}: {n_values} measured values are too few to calibrate "
+            f"{len(free)} parameters ({', '.join(p.name for p in free)}) and still test "
+            "anything; calibrate fewer (--calibrate, --soil fixed) or measure more points")
+    for name, (value, se) in settings.rig.items():
+        if name not in LIBRARY or get_effect(name).scope != "instrument":
+            raise DiscrepancyError(f"rig estimate for {name!r}: only instrument effects "
+                                   "(sensor offsets) belong to the rig")
+        if not (math.isfinite(value) and math.isfinite(se) and se > 0):
+            raise DiscrepancyError(f"rig estimate for {name}: need a finite value and a "
+                                   f"positive standard error, not {value!r} ± {se!r}")
     prior = None
     if settings.soil_mode == "prior":
         prior = Prior.from_calibration(start_model.calibration)

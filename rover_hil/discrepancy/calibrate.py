@@ -5,13 +5,16 @@ different units weigh by their noise. Free parameters are soil parameters (by na
 :data:`.parameters.SOIL_PARAMETERS`) and the main parameters of effects (by effect name),
 defined in :mod:`.parameters`; moduli spanning decades are fitted in log space. Several
 starts (the given model plus a Latin hypercube over the bounds) guard against local minima.
-Uncertainties come from the Jacobian at the optimum, cov = (JᵀJ)⁻¹, inflated by the
-reduced χ² when the fit is worse than the noise, so that a model that does not fit does
-not claim tight parameters.
+Uncertainties come from the Jacobian at the optimum, cov = (JᵀJ)⁻¹, on the same noise
+scale as every other test of the workflow (the channel's σ, never rescaled by a fit's
+reduced χ²: see docs/discrepancy.md, "One noise scale"); confidence intervals are clipped
+to the parameter's bounds and say which side was clipped.
 
 A calibration may carry a Gaussian prior from an earlier one (``WheelModel.calibration``),
 added as extra residuals L·(u − u₀) with LᵀL the prior's precision: the same soil measured
-with another wheel is then refitted only as far as the earlier data allow.
+with another wheel is then refitted only as far as the earlier data allow. The prior
+shapes the fit (the optimiser minimises data χ² + prior penalty) but is never evidence:
+the BIC and every test use the data χ² alone.
 """
 
 from __future__ import annotations
@@ -31,6 +34,7 @@ from rover_hil.wheel.model import WheelModel
 
 from .dataset import Dataset
 from .parameters import FitParameter, get_value, set_values
+from .thresholds import BOUND_TOLERANCE, CI_LEVEL
 
 _BAD_RESIDUAL = 1e3  # stands in for a NaN model output, so the optimiser backs away
 
@@ -201,7 +205,9 @@ class FitResult:
 
     @property
     def bic(self) -> float:
-        return self.objective + self.n_params * math.log(max(self.n_values, 1))
+        """Schwarz's criterion on the data χ² alone: a prior's penalty relieved is not
+        evidence from these data."""
+        return self.chi2 + self.n_params * math.log(max(self.n_values, 1))
 
     @property
     def reduced_chi2(self) -> float:
@@ -214,7 +220,7 @@ class FitResult:
     def standard_errors_internal(self) -> np.ndarray:
         return np.sqrt(np.clip(np.diag(self.covariance), 0.0, None))
 
-    def confidence_interval(self, name: str, level: float = 0.95) -> tuple[float, float]:
+    def _raw_interval(self, name: str, level: float) -> tuple[float, float]:
         i = self.problem.names.index(name)
         p = self.problem.parameters[i]
         z = stats.norm.ppf(0.5 + level / 2.0)
@@ -223,6 +229,19 @@ class FitResult:
         if p.log:
             lo, hi = max(lo, -700.0), min(hi, 700.0)
         return p.from_internal(lo), p.from_internal(hi)
+
+    def confidence_interval(self, name: str, level: float = CI_LEVEL) -> tuple[float, float]:
+        """The Wald interval, clipped to the parameter's bounds: no interval reaches past
+        a bound (:meth:`ci_truncated` says which side was clipped)."""
+        p = self.problem.parameters[self.problem.names.index(name)]
+        lo, hi = self._raw_interval(name, level)
+        return max(lo, p.lower), min(hi, p.upper)
+
+    def ci_truncated(self, name: str, level: float = CI_LEVEL) -> list[str]:
+        """The sides ("lower", "upper") where the interval was clipped at a bound."""
+        p = self.problem.parameters[self.problem.names.index(name)]
+        lo, hi = self._raw_interval(name, level)
+        return [side for side, out in (("lower", lo < p.lower), ("upper", hi > p.upper)) if out]
 
     def standard_error(self, name: str) -> float:
         """In the parameter's own unit (delta method for log parameters)."""
@@ -267,6 +286,7 @@ class FitResult:
             rows.append({
                 "name": p.name, "unit": p.unit, "value": p.from_internal(self.u[i]),
                 "se": self.standard_error(p.name), "ci": [lo, hi],
+                "ci_truncated": self.ci_truncated(p.name),
                 "bounds": [p.lower, p.upper], "at_bound": p.name in self.at_bounds,
                 "strong_correlations": strong,
             })
@@ -299,7 +319,7 @@ def _covariance(jac: np.ndarray, scale: float, pinned: np.ndarray) -> np.ndarray
 
 def _pinned(problem: FitProblem, u: np.ndarray) -> np.ndarray:
     lo, hi = problem.bounds()
-    tol = 1e-4 * (hi - lo)
+    tol = BOUND_TOLERANCE * (hi - lo)
     return (np.abs(u - lo) <= tol) | (np.abs(u - hi) <= tol)
 
 
@@ -307,7 +327,7 @@ def _at_bounds(problem: FitProblem, u: np.ndarray) -> tuple[str, ...]:
     out = []
     for p, x in zip(problem.parameters, u, strict=True):
         lo, hi = p.internal_bounds
-        tol = 1e-4 * (hi - lo)
+        tol = BOUND_TOLERANCE * (hi - lo)
         neutral = p.to_internal(get_effect(p.effect).default) if p.effect else None
         for bound in (lo, hi):
             if abs(x - bound) <= tol and (neutral is None or abs(bound - neutral) > tol):
@@ -326,9 +346,9 @@ def finish(problem: FitProblem, u: np.ndarray, nfev: int = 0, starts: int = 1) -
     # the returned optimum; a fresh one keeps the uncertainties consistent.
     jac = _numeric_jacobian(problem, np.asarray(u, float)) if problem.parameters else None
     n_params = len(problem.parameters)
-    dof = max(problem.n_values - n_params, 1)
-    cov = (_covariance(jac, max(1.0, chi2 / dof), _pinned(problem, u)) if n_params
-           else np.zeros((0, 0)))
+    # One noise scale for every test: the covariance is on the channels' σ as given to
+    # the fit, not rescaled by this fit's reduced χ² (docs/discrepancy.md).
+    cov = _covariance(jac, 1.0, _pinned(problem, u)) if n_params else np.zeros((0, 0))
     return FitResult(problem, model, np.asarray(u, float), cov, chi2, float(prior @ prior),
                      _at_bounds(problem, u), nfev, starts)
 

@@ -6,8 +6,14 @@ by: how far the BIC falls, whether the 95 % confidence interval excludes the eff
 neutral value, whether the value is pressed against its plausible range, whether the
 wheel would have to sink past its axle, how much of the excess misfit it explains and
 what misfit remains, and (for those that pass so far) whether the cross-validated
-held-out χ² falls. :meth:`Candidate.preliminary_reasons` lists what fails before the
-cross-validation.
+held-out error falls by more than its own spread (:func:`.diagnostics.paired_gain`).
+:meth:`Candidate.preliminary_reasons` lists what fails before the cross-validation.
+
+All of it is evidence from the data alone: ΔBIC, Δχ² and the explained fraction use the
+data χ², never the prior's penalty, which in soil mode ``prior`` is what an effect
+relieves rather than what it explains. An instrument effect estimated on an earlier run
+on the same rig (``Settings.rig``) enters as a prior on its value, as a soil effect
+tested on the same soil does.
 """
 
 from __future__ import annotations
@@ -22,7 +28,7 @@ from rover_hil.wheel.effects import get_effect
 from .calibrate import FitResult, Prior, calibrate
 from .detect import MAX_ENTRY_DEG, max_entry_angle_deg
 from .diagnostics import CrossValidation, lack_of_fit
-from .parameters import effect_parameter
+from .parameters import effect_parameter, effect_start_values
 from .settings import Settings
 
 
@@ -49,6 +55,8 @@ class Candidate:
     # A soil effect's estimate from the reference run (same soil, another wheel), which
     # this fit had to agree with.
     reference_estimate: dict | None = None
+    # The paired held-out comparison with the model without it (diagnostics.paired_gain).
+    holdout: dict | None = None
 
     @property
     def bic(self) -> float:
@@ -56,9 +64,15 @@ class Candidate:
 
     @property
     def holdout_improves(self) -> bool | None:
-        if self.cv is None or self.reference_cv is None:
+        """The held-out error falls by more than its spread."""
+        if self.holdout is None:
             return None
-        return self.cv.chi2 < self.reference_cv.chi2
+        return bool(self.holdout["improves"])
+
+    @property
+    def too_few_points(self) -> bool:
+        """No degree of freedom is left with the effect in: the data cannot tell."""
+        return self.fit.n_values <= self.fit.n_params
 
     def explains(self, settings: Settings) -> bool:
         """Most of the excess misfit, or all that the noise lets one see: the model with
@@ -69,6 +83,9 @@ class Candidate:
                     and self.remaining_misfit_p >= settings.detection_alpha))
 
     def preliminary_reasons(self, settings: Settings) -> list[str]:
+        if self.too_few_points:
+            return [f"too few points to tell {self.name} from the model without it "
+                    f"({self.fit.n_values} values for {self.fit.n_params} parameters)"]
         out = []
         if self.delta_bic < settings.accept_delta_bic:
             out.append(f"BIC falls by {self.delta_bic:.1f} < {settings.accept_delta_bic:g}")
@@ -80,7 +97,8 @@ class Candidate:
             out.append(f"needs the wheel sunk past its axle (θf up to "
                        f"{self.max_entry_angle_deg:.0f}°)")
         if not self.explains(settings):
-            out.append(f"explains {100 * self.explained_fraction:.0f}% of the excess misfit "
+            out.append(f"explains {100 * self.explained_fraction:.0f}% of the excess data "
+                       f"misfit "
                        f"(< {100 * settings.min_explained_fraction:.0f}%) and leaves misfit "
                        f"beyond the noise (p = {self.remaining_misfit_p:.2g})")
         return out
@@ -94,6 +112,7 @@ class Candidate:
             "unit": effect.unit,
             "value": self.value,
             "ci": list(self.ci),
+            "ci_truncated": self.fit.ci_truncated(self.name),
             "range": list(effect.range),
             "delta_chi2": self.delta_chi2,
             "delta_bic": self.delta_bic,
@@ -107,6 +126,8 @@ class Candidate:
                                        else self.reference_cv.chi2),
             "holdout_rmse": None if self.cv is None else self.cv.rmse(),
             "holdout_improves": self.holdout_improves,
+            "holdout_gain": None if self.holdout is None else dict(self.holdout),
+            "too_few_points": self.too_few_points,
             "accepted": self.accepted,
             "reasons": list(self.reasons),
             "reference_estimate": self.reference_estimate,
@@ -116,25 +137,32 @@ class Candidate:
 
 def effect_starts(reference: FitResult, name: str) -> list[np.ndarray]:
     """Starts (internal coordinates) for the reference refitted with effect ``name``."""
-    effect = get_effect(name)
     param = effect_parameter(name)
-    lo, hi = effect.range
-    neutral = effect.default
     # From the reference optimum with the effect a little way into its range, on each
     # side of neutral that the range allows; the soil is already near its optimum, so
     # one start per side finds the effect's.
-    values = [neutral + 0.1 * (hi - neutral)] if hi > neutral else []
-    if lo < neutral:
-        values.append(neutral + 0.1 * (lo - neutral))
-    return [np.append(reference.u, param.to_internal(v)) for v in values if lo <= v <= hi]
+    return [np.append(reference.u, param.to_internal(v)) for v in effect_start_values(name)]
+
+
+def explained_fraction(reference: FitResult, fit: FitResult) -> float:
+    """The share of the reference's excess data χ² (over its degrees of freedom) that
+    ``fit`` removes; 1 when it removes all of it. Data χ² only: the prior's penalty is
+    not misfit of these data."""
+    drop = reference.chi2 - fit.chi2
+    excess = reference.chi2 - reference.dof
+    if drop >= excess:
+        return 1.0
+    return max(drop, 0.0) / excess
 
 
 def fit_with(reference: FitResult, names: list[str], starts: list[np.ndarray],
-             estimates: dict[str, Prior] | None = None) -> FitResult:
+             estimates: dict[str, Prior] | None = None,
+             rig: dict[str, tuple[float, float]] | None = None) -> FitResult:
     """The reference refitted with effects ``names`` added, from ``starts`` (internal
     coordinates: the reference's parameters, then the effects'). A soil effect that a run
     on the same soil (another wheel) already tested brings that run's joint prior on soil
-    and effect, in place of the soil-only prior."""
+    and effect, in place of the soil-only prior; an instrument effect estimated on the
+    same rig (``rig``: value, standard error) brings that estimate as its prior."""
     params = list(reference.problem.parameters) + [effect_parameter(n) for n in names]
     prior = reference.problem.prior
     estimates = estimates or {}
@@ -145,26 +173,36 @@ def fit_with(reference: FitResult, names: list[str], starts: list[np.ndarray],
             other = estimates[n]
             i = other.names.index(n)
             prior = prior.extended(n, other.mean[i], math.sqrt(other.covariance[i, i]))
+    for n in names:
+        if n in (rig or {}) and (prior is None or n not in prior.names):
+            value, se = rig[n]
+            mean = effect_parameter(n).to_internal(value)
+            prior = (Prior((n,), np.array([mean]), np.array([[se**2]])) if prior is None
+                     else prior.extended(n, mean, se))
     problem = reference.problem.with_parameters(params, prior=prior)
     return calibrate(problem, starts=starts)
 
 
 def fit_candidate(reference: FitResult, name: str, round_no: int, noise,
-                  estimates: dict | None = None) -> Candidate:
+                  estimates: dict | None = None,
+                  rig: dict[str, tuple[float, float]] | None = None) -> Candidate:
     """The reference refitted with effect ``name``, and the evidence of that refit."""
-    fit = fit_with(reference, [name], starts=effect_starts(reference, name), estimates=estimates)
+    fit = fit_with(reference, [name], starts=effect_starts(reference, name), estimates=estimates,
+                   rig=rig)
     effect = get_effect(name)
     value = fit.values()[name]
     ci = fit.confidence_interval(name)
-    delta_chi2 = reference.objective - fit.objective
-    excess = reference.chi2 - reference.dof
-    explained = 1.0 if delta_chi2 >= excess else max(delta_chi2, 0.0) / excess
+    delta_chi2 = reference.chi2 - fit.chi2
+    explained = explained_fraction(reference, fit)
     reference_prior = (estimates or {}).get(name)
     reference_estimate = None
     if reference_prior is not None:
         i = reference_prior.names.index(name)
         reference_estimate = (reference_prior.mean[i],
                               math.sqrt(reference_prior.covariance[i, i]))
+    elif name in (rig or {}):
+        value_rig, se_rig = rig[name]
+        reference_estimate = (effect_parameter(name).to_internal(value_rig), se_rig)
     return Candidate(
         name=name, round=round_no, fit=fit, reference=reference, value=value, ci=ci,
         delta_chi2=delta_chi2, delta_bic=reference.bic - fit.bic,

@@ -8,26 +8,41 @@ points it was not fitted to, and where are its residuals?
   counts each residual against the noise plus the prediction's own parameter
   uncertainty, so that extrapolating to a new load is not punished for honest
   uncertainty, only for being wrong. A model that fits by bending its parameters fits
-  its own points and misses the held-out ones.
+  its own points and misses the held-out ones. A fold fit never sees its held-out
+  points, not even through where it starts: the first model's folds start from the
+  starting model and a Latin hypercube (data-independent), a refit with effects added
+  starts from the same fold's fit without them (trained on the same training points).
+  A fold whose training set has no more measured values than free parameters is refused.
+- :func:`paired_gain`: whether one model predicts held-out points better than another
+  beyond the spread of that gain (paired per point, and per group where there are three
+  or more), on the channels' σ.
+- :func:`score_rows`: a fit's prediction of explicit held-out rows, against the noise.
 - :func:`localise`: mean noise-weighted residual per channel × slip band × load group.
 """
 
 from __future__ import annotations
 
+import itertools
 import math
 from dataclasses import dataclass, field
 
 import numpy as np
 from scipy import stats
+from scipy.stats import qmc
 
-from .calibrate import FitResult, calibrate, channel_values
+from .calibrate import FitProblem, FitResult, calibrate, channel_values
 from .dataset import Dataset
 from .noise import NoiseEstimate, load_groups, replicate_labels
+from .parameters import effect_start_values, get_value
+from .thresholds import HOLDOUT_GAIN_SE, LOCAL_T_THRESHOLD, MIN_GROUP_POINTS
 
 SLIP_BANDS = (-1.0, -0.5, -0.05, 0.2, 0.4, 0.6, 0.8, 1.0)
-LOCAL_T_THRESHOLD = 3.0
 MAX_LOAD_GROUPS = 6
 N_FOLDS = 5
+# Starts of a fold fit that has no fold fit of a simpler model to start from: the
+# starting model plus a Latin hypercube (fewer than the baseline's, since the training
+# set is most of the data and the starting model is the same).
+COLD_FOLD_STARTS = 3
 
 
 # -- groups for cross-validation -------------------------------------------------------
@@ -44,15 +59,17 @@ def holdout_groups(dataset: Dataset) -> Grouping:
     """Experiments if there are several; else loads; else load bands; else folds.
 
     Loads cluster where sorted loads jump by more than 10 %; a test bed that only sets
-    the load approximately (every point a little different) gets three load bands of
-    equal count instead, so that the held-out band still lies off the fitted ones."""
+    the load approximately (every point a little different), or a load group of fewer
+    than :data:`.thresholds.MIN_GROUP_POINTS` points, gets three load bands of equal
+    count instead, so that the held-out band still lies off the fitted ones."""
     if dataset.experiment is not None and np.unique(dataset.experiment).size >= 2:
         values, labels = np.unique(dataset.experiment, return_inverse=True)
         return Grouping(labels, {i: f"experiment {v}" for i, v in enumerate(values)},
                         "experiment")
     groups = load_groups(dataset.load_N)
     count = int(groups.max()) + 1
-    if 2 <= count <= MAX_LOAD_GROUPS:
+    smallest = int(np.bincount(groups).min())
+    if 2 <= count <= MAX_LOAD_GROUPS and smallest >= MIN_GROUP_POINTS:
         names = {}
         for g in range(count):
             loads = dataset.load_N[groups == g]
@@ -92,6 +109,12 @@ def lack_of_fit(fit: FitResult, noise: dict[str, NoiseEstimate]) -> dict:
     replicate = all(noise[c].method == "replicates" for c in weighted)
     result = {"chi2": chi2, "n_values": n, "n_params": p, "dof": max(n - p, 1),
               "reduced_chi2": chi2 / max(n - p, 1)}
+    if n - p < 1:
+        # No degree of freedom left: the fit passes through the points whatever is wrong.
+        result.update(test=f"none: too few points ({n} values for {p} parameters) to test "
+                           "lack of fit", statistic=math.nan, p_value=math.nan, dof=0,
+                      reduced_chi2=math.nan)
+        return result
     if replicate and weighted:
         labels = replicate_labels(dataset)
         ss_pe, dof_pe, clusters = 0.0, 0, 0
@@ -120,14 +143,28 @@ def lack_of_fit(fit: FitResult, noise: dict[str, NoiseEstimate]) -> dict:
 @dataclass
 class CrossValidation:
     grouping: Grouping
-    residuals: dict[str, np.ndarray]  # full length, model − measured, NaN where unmeasured
+    residuals: dict[str, np.ndarray]  # full length, model − measured, NaN where not scored
     chi2: float  # held-out, against noise + prediction variance
     n_values: int
     per_group: list[dict] = field(default_factory=list)
+    sigma: dict[str, float] = field(default_factory=dict)
+    # Internal optimum of each fold's fit (by group label), and the parameter names:
+    # where the folds of a refit with more parameters start.
+    fold_u: dict[int, np.ndarray] = field(default_factory=dict)
+    names: tuple[str, ...] = ()
+    # Groups not scored: their training set had too few values for the parameters.
+    refused: list[dict] = field(default_factory=list)
 
     @property
     def p_value(self) -> float:
-        return float(stats.chi2.sf(self.chi2, max(self.n_values, 1)))
+        if self.n_values == 0:
+            return math.nan
+        return float(stats.chi2.sf(self.chi2, self.n_values))
+
+    @property
+    def too_few_points(self) -> bool:
+        """Nothing could be scored: every fold's training set was too small."""
+        return self.n_values == 0
 
     def rmse(self) -> dict[str, float]:
         out = {}
@@ -144,6 +181,7 @@ class CrossValidation:
             "holdout_chi2": self.chi2,
             "n_values": self.n_values,
             "p_value": self.p_value,
+            "refused_groups": list(self.refused),
         }
 
 
@@ -174,20 +212,55 @@ def prediction_variance(fit: FitResult, dataset: Dataset) -> dict[str, np.ndarra
     return out
 
 
-def cross_validate(fit: FitResult, grouping: Grouping) -> CrossValidation:
+def _fold_starts(problem: FitProblem, label: int, reference: CrossValidation | None,
+                 seed: int) -> list[np.ndarray]:
+    """Starts of one fold's fit, none of which has seen the fold's held-out points: the
+    same fold's fit of the reference (a model with a prefix of these parameters) with the
+    added effects at their data-independent starts; else the starting model and a Latin
+    hypercube over the bounds."""
+    names = problem.names
+    if (reference is not None and label in reference.fold_u
+            and names[:len(reference.names)] == reference.names):
+        base = reference.fold_u[label]
+        extra = problem.parameters[len(reference.names):]
+        options = [[p.to_internal(v) for v in (effect_start_values(p.effect) if p.effect
+                                               else [p.clip(get_value(problem.model, p.name))])]
+                   for p in extra]
+        return [np.append(base, combo) for combo in itertools.product(*options)]
+    lo, hi = problem.bounds()
+    starts = [problem.internal(problem.model)]
+    if COLD_FOLD_STARTS > 1 and lo.size:
+        sampler = qmc.LatinHypercube(d=lo.size, seed=seed)
+        starts += list(qmc.scale(sampler.random(COLD_FOLD_STARTS - 1), lo, hi))
+    return starts
+
+
+def cross_validate(fit: FitResult, grouping: Grouping,
+                   reference: CrossValidation | None = None, seed: int = 0) -> CrossValidation:
+    """Each group held out in turn and predicted by a fit to the others (``reference``:
+    the cross-validation of a model with a prefix of ``fit``'s parameters, whose fold
+    fits start this one's)."""
     problem = fit.problem
     dataset = problem.dataset
     residuals = {c: np.full(dataset.n_points, np.nan) for c in problem.channels}
     chi2 = 0.0
     n_values = 0
     per_group = []
+    fold_u = {}
+    refused = []
     for label in np.unique(grouping.labels):
         test_mask = grouping.labels == label
         train = dataset.subset(~test_mask)
         test = dataset.subset(test_mask)
-        if not any(np.isfinite(train.channels[c]).any() for c in problem.channels):
+        fold_problem = problem.on(train)
+        if fold_problem.n_values <= len(problem.parameters):
+            refused.append({"group": grouping.names[int(label)],
+                            "reason": f"too few points to fit without it ({fold_problem.n_values}"
+                                      f" values for {len(problem.parameters)} parameters)"})
             continue
-        fold_fit = calibrate(problem.on(train), starts=[fit.u])
+        fold_fit = calibrate(fold_problem, starts=_fold_starts(fold_problem, int(label),
+                                                               reference, seed))
+        fold_u[int(label)] = fold_fit.u
         predicted = channel_values(fold_fit.model, test)
         variance = prediction_variance(fold_fit, test)
         group_chi2 = 0.0
@@ -205,8 +278,86 @@ def cross_validate(fit: FitResult, grouping: Grouping) -> CrossValidation:
             group_rmse[c] = float(np.sqrt(np.mean(r**2)))
         chi2 += group_chi2
         per_group.append({"group": grouping.names[int(label)], "n_points": int(test_mask.sum()),
+                          "n_train_values": fold_problem.n_values,
                           "holdout_rmse": group_rmse, "holdout_chi2": group_chi2})
-    return CrossValidation(grouping, residuals, chi2, n_values, per_group)
+    return CrossValidation(grouping, residuals, chi2, n_values, per_group,
+                           sigma=dict(problem.sigma), fold_u=fold_u, names=problem.names,
+                           refused=refused)
+
+
+# -- held-out comparison ---------------------------------------------------------------
+
+
+def paired_gain(reference: dict[str, np.ndarray], candidate: dict[str, np.ndarray],
+                sigma: dict[str, float], labels: np.ndarray | None = None,
+                k: float = HOLDOUT_GAIN_SE) -> dict:
+    """Does ``candidate`` predict held-out points better than ``reference``, beyond the
+    spread of the gain?
+
+    ``reference`` and ``candidate`` are full-length held-out residuals per channel (NaN
+    where a point was not scored). The gain per point is d = (r_ref² − r_cand²)/σ²: both
+    models predict the same measurement, so the pairing takes the measurement's own
+    noise out. Its standard error is that of the mean of d over points, or, with three
+    or more groups, of the per-group sums (points of one group share one fold fit, so
+    they are not independent), whichever is larger. ``improves`` when the mean gain
+    exceeds ``k`` standard errors, ``worse`` when the loss does."""
+    d_parts, g_parts = [], []
+    rmse = {}
+    for c in reference:
+        if c not in candidate:
+            continue
+        a, b = reference[c], candidate[c]
+        both = np.isfinite(a) & np.isfinite(b)
+        if not both.any():
+            continue
+        d_parts.append((a[both] ** 2 - b[both] ** 2) / sigma[c] ** 2)
+        g_parts.append(labels[both] if labels is not None else np.zeros(int(both.sum()), int))
+        rmse[c] = [float(np.sqrt(np.mean(a[both] ** 2))), float(np.sqrt(np.mean(b[both] ** 2)))]
+    d = np.concatenate(d_parts) if d_parts else np.zeros(0)
+    groups = np.concatenate(g_parts) if g_parts else np.zeros(0, int)
+    n = int(d.size)
+    out = {"n_values": n, "mean_gain": math.nan, "se": math.nan, "groups": 0,
+           "rmse_reference": {c: v[0] for c, v in rmse.items()},
+           "rmse_candidate": {c: v[1] for c, v in rmse.items()},
+           "improves": False, "worse": False, "decidable": n >= 2,
+           "threshold_se": k}
+    if n < 2:
+        out["note"] = f"too few held-out points ({n}) to tell the two models apart"
+        return out
+    mean = float(d.mean())
+    se = float(d.std(ddof=1) / math.sqrt(n))
+    unique = np.unique(groups)
+    if unique.size >= 3:
+        sums = np.array([d[groups == g].sum() - mean * np.sum(groups == g) for g in unique])
+        se_groups = float(math.sqrt(unique.size / (unique.size - 1) * np.sum(sums**2)) / n)
+        se = max(se, se_groups)
+    out.update(mean_gain=mean, se=se, groups=int(unique.size),
+               improves=bool(mean > 0 and mean > k * se),
+               worse=bool(mean < 0 and -mean > k * se))
+    return out
+
+
+def score_rows(fit: FitResult, rows: Dataset) -> dict:
+    """``fit``'s prediction of explicit held-out rows: full-length residuals per channel,
+    and their χ² against the noise plus the prediction's uncertainty."""
+    problem = fit.problem
+    predicted = channel_values(fit.model, rows)
+    variance = prediction_variance(fit, rows)
+    residuals, chi2, n = {}, 0.0, 0
+    for c in problem.channels:
+        values = rows.channels.get(c)
+        if values is None:
+            continue
+        mask = np.isfinite(values)
+        r = np.full(rows.n_points, np.nan)
+        r[mask] = predicted[c][mask] - values[mask]
+        residuals[c] = r
+        chi2 += float(np.sum(r[mask] ** 2 / (problem.sigma[c] ** 2 + variance[c])))
+        n += int(mask.sum())
+    rmse = {c: float(np.sqrt(np.nanmean(r**2))) for c, r in residuals.items()
+            if np.isfinite(r).any()}
+    return {"residuals": residuals, "chi2": chi2, "n_values": n, "rmse": rmse,
+            "p_value": float(stats.chi2.sf(chi2, n)) if n else math.nan}
 
 
 # -- localisation ----------------------------------------------------------------------

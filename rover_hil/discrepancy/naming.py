@@ -12,6 +12,11 @@ accepted as a pair, each strong given the other. And since one of two hidden eff
 can be stood in for by a third that the first round prefers, leaving misfit behind, the
 best pair of the first round's strong candidates replaces what the rounds chose when it
 is better by very strong evidence.
+
+Explicit held-out rows (``--holdout``), never used in fitting or in the search, then
+confirm what was named: effects whose model predicts those rows worse than the model
+without them, beyond the spread of that loss, are withdrawn and the report says so; a
+gain within its spread is kept and flagged as not confirmed.
 """
 
 from __future__ import annotations
@@ -26,10 +31,17 @@ from rover_hil.wheel.effects import get_effect
 from .ambiguity import find_ambiguity
 from .baseline import Setup
 from .calibrate import FitResult, calibrate
-from .candidates import Candidate, fit_candidate, fit_with
+from .candidates import Candidate, explained_fraction, fit_candidate, fit_with
 from .dataset import Dataset
 from .detect import Assessment, assess, max_entry_angle_deg
-from .diagnostics import CrossValidation, Grouping, cross_validate, lack_of_fit
+from .diagnostics import (
+    CrossValidation,
+    Grouping,
+    cross_validate,
+    lack_of_fit,
+    paired_gain,
+    score_rows,
+)
 from .settings import Settings
 
 
@@ -45,10 +57,13 @@ class Naming:
     candidates: list[Candidate]  # every candidate tested, in every round
     ambiguity: dict | None
     messages: list[str]
+    # Explicit held-out rows: the final model's paired comparison with the baseline on
+    # them, and whether named effects were withdrawn because those rows got worse.
+    rows_check: dict | None = None
 
 
 def name_effects(dataset: Dataset, setup: Setup, baseline: Assessment, grouping: Grouping,
-                 noise, settings: Settings) -> Naming:
+                 noise, settings: Settings, held_out: Dataset | None = None) -> Naming:
     estimates = setup.estimates
     current, current_cv = baseline.fit, baseline.cv
     accepted: list[Candidate] = []
@@ -63,7 +78,8 @@ def name_effects(dataset: Dataset, setup: Setup, baseline: Assessment, grouping:
         if not names:
             break
         settings.say(f"round {round_no}: testing {len(names)} effects: {', '.join(names)}")
-        tried = [fit_candidate(current, n, round_no, noise, estimates) for n in names]
+        tried = [fit_candidate(current, n, round_no, noise, estimates, settings.rig)
+                 for n in names]
         refined = _refine(current, tried) if refinements < 2 else None
         if refined is not None:
             refinements += 1
@@ -72,9 +88,9 @@ def name_effects(dataset: Dataset, setup: Setup, baseline: Assessment, grouping:
             messages.append("the calibration was refined from a candidate fit that came back "
                             "near neutral")
             current = refined
-            current_cv = cross_validate(current, grouping)
+            current_cv = cross_validate(current, grouping, seed=settings.seed)
             if round_no == 1:
-                baseline = assess(current, current_cv, grouping, noise, settings)
+                baseline = assess(current, current_cv, grouping, noise, settings, held_out)
             continue
         passing = _judge(tried, current_cv, grouping, settings)
         all_candidates.extend(tried)
@@ -129,8 +145,45 @@ def name_effects(dataset: Dataset, setup: Setup, baseline: Assessment, grouping:
                 all_candidates.append(c)
             accepted = list(pair)
             current, current_cv = pair[0].fit, pair[0].cv
+    rows_check = None
+    if held_out is not None and accepted:
+        rows_check = _check_rows(baseline.fit, current, held_out, settings)
+        if rows_check["withdrawn"]:
+            for c in accepted:
+                c.accepted = False
+                c.reasons.append(rows_check["text"])
+            messages.append(rows_check["text"])
+            settings.say(rows_check["text"])
+            accepted = []
+            current, current_cv = baseline.fit, baseline.cv
+        elif not rows_check["improves"]:
+            messages.append(rows_check["text"])
+            settings.say(rows_check["text"])
     return Naming(baseline=baseline, final=current, final_cv=current_cv, accepted=accepted,
-                  candidates=all_candidates, ambiguity=ambiguity, messages=messages)
+                  candidates=all_candidates, ambiguity=ambiguity, messages=messages,
+                  rows_check=rows_check)
+
+
+def _check_rows(baseline: FitResult, final: FitResult, held_out: Dataset,
+                settings: Settings) -> dict:
+    """The final model against the baseline on explicit held-out rows."""
+    before, after = score_rows(baseline, held_out), score_rows(final, held_out)
+    gain = paired_gain(before["residuals"], after["residuals"], baseline.problem.sigma,
+                       k=settings.holdout_gain_se)
+    rmse = ", ".join(f"{c} RMSE {gain['rmse_reference'][c]:.3g} → {gain['rmse_candidate'][c]:.3g}"
+                     for c in gain["rmse_reference"])
+    names = " + ".join(n for n, _ in final.model.effects if n not in dict(baseline.model.effects))
+    if gain["worse"]:
+        text = (f"{names} withdrawn: the held-out rows are predicted worse with it than "
+                f"without ({rmse}), beyond the spread of that loss")
+    elif not gain["decidable"]:
+        text = f"{names} not confirmed on the held-out rows: {gain.get('note', '')}"
+    elif not gain["improves"]:
+        text = (f"{names} not confirmed on the held-out rows: the change ({rmse}) is within "
+                "its spread")
+    else:
+        text = f"{names} confirmed on the held-out rows ({rmse})"
+    return {**gain, "withdrawn": bool(gain["worse"]), "text": text}
 
 
 def _judge(tried: list[Candidate], current_cv: CrossValidation, grouping: Grouping,
@@ -143,11 +196,9 @@ def _judge(tried: list[Candidate], current_cv: CrossValidation, grouping: Groupi
     preliminary = [c for c in tried if not c.reasons]
     for c in preliminary[: settings.max_cross_validated]:
         settings.say(f"  cross-validating {c.name} (ΔBIC {c.delta_bic:.1f})")
-        c.cv = cross_validate(c.fit, grouping)
-        c.reference_cv = current_cv
+        _cross_validate_candidate(c, current_cv, grouping, settings)
         if not c.holdout_improves:
-            c.reasons.append(f"held-out χ² does not fall ({current_cv.chi2:.1f} → "
-                             f"{c.cv.chi2:.1f})")
+            c.reasons.append(_holdout_reason(c))
     for c in preliminary[settings.max_cross_validated:]:
         c.reasons.append("not cross-validated: a stronger candidate passed")
     passing = [c for c in preliminary if not c.reasons]
@@ -155,6 +206,27 @@ def _judge(tried: list[Candidate], current_cv: CrossValidation, grouping: Groupi
         settings.say(f"  {c.name:22s} ΔBIC {c.delta_bic:9.1f}  value {c.value:.4g}  "
                      + ("passes" if not c.reasons else "; ".join(c.reasons)))
     return passing
+
+
+def _cross_validate_candidate(c: Candidate, current_cv: CrossValidation, grouping: Grouping,
+                              settings: Settings) -> None:
+    """The candidate's cross-validation, its folds started from the current model's
+    (never from a fit that saw the held-out points), and its paired held-out gain."""
+    c.cv = cross_validate(c.fit, grouping, reference=current_cv, seed=settings.seed)
+    c.reference_cv = current_cv
+    c.holdout = paired_gain(current_cv.residuals, c.cv.residuals, current_cv.sigma,
+                            grouping.labels, k=settings.holdout_gain_se)
+
+
+def _holdout_reason(c: Candidate) -> str:
+    gain = c.holdout
+    if not gain["decidable"]:
+        return f"too few held-out points to tell {c.name} from the model without it"
+    rmse = ", ".join(f"{ch} RMSE {gain['rmse_reference'][ch]:.3g} → "
+                     f"{gain['rmse_candidate'][ch]:.3g}" for ch in gain["rmse_reference"])
+    return (f"held-out error does not fall beyond its spread ({rmse}; gain "
+            f"{gain['mean_gain']:.2g} ± {gain['se']:.2g} per value, need > "
+            f"{gain['threshold_se']:g} SE)")
 
 
 def _refine(reference: FitResult, candidates: list[Candidate]) -> FitResult | None:
@@ -181,14 +253,13 @@ def _best_pair(current: FitResult, current_cv: CrossValidation, tried: list[Cand
     held-out points better."""
     partial = [c for c in tried if c.delta_bic >= settings.accept_delta_bic
                and c.ci_excludes_default and not c.at_bound][:3]
-    excess = current.chi2 - current.dof
     best = None
     for i, a in enumerate(partial):
         for b in partial[i + 1:]:
             joint = fit_with(current, [a.name, b.name],
-                              starts=[np.append(a.fit.u, b.fit.u[-1])], estimates=estimates)
-            delta = current.objective - joint.objective
-            explained = 1.0 if delta >= excess else max(delta, 0.0) / excess
+                              starts=[np.append(a.fit.u, b.fit.u[-1])], estimates=estimates,
+                              rig=settings.rig)
+            explained = explained_fraction(current, joint)
             members = []
             remaining_p = lack_of_fit(joint, noise)["p_value"]
             entry = max_entry_angle_deg(joint)
@@ -198,7 +269,7 @@ def _best_pair(current: FitResult, current_cv: CrossValidation, tried: list[Cand
                 members.append(Candidate(
                     name=member.name, round=round_no, fit=joint, reference=current,
                     value=joint.values()[member.name], ci=ci,
-                    delta_chi2=other.fit.objective - joint.objective,
+                    delta_chi2=other.fit.chi2 - joint.chi2,
                     delta_bic=other.fit.bic - joint.bic, explained_fraction=explained,
                     at_bound=member.name in joint.at_bounds,
                     ci_excludes_default=not (ci[0] <= effect.default <= ci[1]),
@@ -211,9 +282,9 @@ def _best_pair(current: FitResult, current_cv: CrossValidation, tried: list[Cand
                 best = tuple(members)
     if best is None:
         return None
-    cv = cross_validate(best[0].fit, grouping)
-    for m in best:
-        m.cv, m.reference_cv = cv, current_cv
+    _cross_validate_candidate(best[0], current_cv, grouping, settings)
+    best[1].cv, best[1].reference_cv, best[1].holdout = (best[0].cv, best[0].reference_cv,
+                                                         best[0].holdout)
     if not best[0].holdout_improves:
         return None
     return best

@@ -22,11 +22,12 @@ from dataclasses import dataclass
 import numpy as np
 
 from .dataset import Dataset
-
-MIN_PURE_ERROR_DOF = 5
-REPLICATE_SLIP_TOLERANCE = 0.01
-REPLICATE_LOAD_TOLERANCE = 0.10  # relative
-LOAD_GROUP_GAP = 0.10  # relative gap between sorted loads that starts a new group
+from .thresholds import (
+    LOAD_GROUP_GAP,  # relative gap between sorted loads that starts a new group
+    MIN_PURE_ERROR_DOF,
+    REPLICATE_LOAD_TOLERANCE,  # relative
+    REPLICATE_SLIP_TOLERANCE,
+)
 
 
 @dataclass(frozen=True)

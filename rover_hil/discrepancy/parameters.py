@@ -73,6 +73,19 @@ def effect_parameter(name: str) -> FitParameter:
                         description=f"{effect.parameter} of effect {name}")
 
 
+def effect_start_values(name: str) -> list[float]:
+    """Where a fit with effect ``name`` added starts it: a little way into its range on
+    each side of neutral that the range allows (data-independent, so that a
+    cross-validation fold may start there too)."""
+    effect = get_effect(name)
+    lo, hi = effect.range
+    neutral = effect.default
+    values = [neutral + 0.1 * (hi - neutral)] if hi > neutral else []
+    if lo < neutral:
+        values.append(neutral + 0.1 * (lo - neutral))
+    return [v for v in values if lo <= v <= hi]
+
+
 def fit_parameter(name: str) -> FitParameter:
     if name in SOIL_PARAMETERS:
         return SOIL_PARAMETERS[name]

@@ -94,22 +94,43 @@ def residuals(result, path: Path) -> Path:
     return path
 
 
+# What a candidate's bar colour says, in legend order.
+CANDIDATE_CLASSES = (
+    ("tab:green", "accepted"),
+    ("tab:orange", "passed every test, not accepted (ambiguous, or a stronger one was)"),
+    ("tab:gray", "rejected (see the report for why)"),
+)
+
+
+def candidate_class(candidate) -> str:
+    """The colour of a candidate's bar (:data:`CANDIDATE_CLASSES`)."""
+    if candidate.accepted:
+        return "tab:green"
+    if not candidate.reasons or any("ambiguous" in r for r in candidate.reasons):
+        return "tab:orange"
+    return "tab:gray"
+
+
 def candidate_ranking(result, path: Path) -> Path:
+    from matplotlib.patches import Patch
+
     candidates = sorted(result.candidates, key=lambda c: (c.round, -c.delta_bic))
     fig, ax = plt.subplots(figsize=(8, 0.42 * max(len(candidates), 3) + 1.2))
     labels = [f"round {c.round}: {c.name}" for c in candidates]
     values = [c.delta_bic for c in candidates]
-    colors = ["tab:green" if c.accepted else ("tab:orange" if not c.reasons or any(
-        "ambiguous" in r for r in c.reasons) else "tab:gray") for c in candidates]
+    colors = [candidate_class(c) for c in candidates]
     y = np.arange(len(candidates))[::-1]
     ax.barh(y, values, color=colors)
     ax.set_yticks(y, labels, fontsize=8)
-    ax.axvline(result.settings.accept_delta_bic, color="k", ls="--", lw=0.8,
-               label=f"ΔBIC = {result.settings.accept_delta_bic:g} (very strong)")
+    line = ax.axvline(result.settings.accept_delta_bic, color="k", ls="--", lw=0.8,
+                      label=f"ΔBIC = {result.settings.accept_delta_bic:g} (very strong)")
     ax.set_xscale("symlog", linthresh=10.0)
     ax.set_xlabel("ΔBIC against the model without it (larger is better)")
-    ax.set_title("candidate effects (green: accepted, orange: passed but ambiguous)")
-    ax.legend(fontsize=7)
+    ax.set_title(f"candidate effects — verdict: {result.verdict}")
+    # The legend names only the colours the bars have.
+    handles = [Patch(color=color, label=label) for color, label in CANDIDATE_CLASSES
+               if color in colors]
+    ax.legend(handles=[*handles, line], fontsize=7)
     fig.tight_layout()
     fig.savefig(path, dpi=110)
     plt.close(fig)

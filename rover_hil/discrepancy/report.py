@@ -1,4 +1,8 @@
-"""Writing a discrepancy run to disk: report.md, summary.json, model.json, plots."""
+"""Writing a discrepancy run to disk: report.md, summary.json, model.json, rig.json
+(the test bed's instrument estimates, for ``--rig`` on a later run), plots.
+
+:func:`check_out_dir` is called before any fitting, so that an output folder that cannot
+be written is one sentence at once, not a traceback after the whole fit."""
 
 from __future__ import annotations
 
@@ -12,6 +16,39 @@ from rover_hil.wheel.effects import get_effect
 
 from .dataset import CHANNEL_UNITS
 from .diagnostics import describe_cell
+from .errors import DiscrepancyError
+
+RIG_FILE = "rig.json"
+
+
+def check_out_dir(out_dir) -> Path:
+    """Creates ``out_dir`` if need be and checks a file can be written in it; raises
+    :class:`DiscrepancyError` (one sentence) if not."""
+    out_dir = Path(out_dir)
+    try:
+        out_dir.mkdir(parents=True, exist_ok=True)
+        probe = out_dir / ".rover-hil-write-test"
+        probe.write_text("")
+        probe.unlink()
+    except OSError as exc:
+        reason = exc.strerror or type(exc).__name__
+        raise DiscrepancyError(f"cannot write the results to {out_dir}: {reason}") from None
+    return out_dir
+
+
+def load_rig(path) -> dict[str, tuple[float, float]]:
+    """The instrument estimates of a ``rig.json`` written by an earlier run."""
+    path = Path(path)
+    try:
+        data = json.loads(path.read_text())
+        records = data["rig_estimates"]
+        out = {str(name): (float(r["value"]), float(r["se"])) for name, r in records.items()}
+    except OSError as exc:
+        raise DiscrepancyError(f"cannot read {path}: {exc.strerror}") from None
+    except (ValueError, KeyError, TypeError, AttributeError, RecursionError):
+        raise DiscrepancyError(f"{path} is not a rig.json written by rover-hil discrepancy "
+                               "(need rig_estimates: {effect: {value, se}})") from None
+    return out
 
 
 def jsonable(value):
@@ -52,7 +89,10 @@ def headline(summary: dict) -> str:
         named = ", ".join(
             f"{e['name']} = {_fmt(e['value'])} {e['unit']} (95% CI {_fmt(e['ci'][0])} … "
             f"{_fmt(e['ci'][1])})" for e in summary["effects"])
-        return f"named: {named}"
+        check = summary.get("held_out_rows_check")
+        flag = ("" if not check or check["improves"] else
+                "; NOT confirmed on the held-out rows")
+        return f"named: {named}{flag}"
     if verdict == "ambiguous":
         amb = summary["ambiguous"]
         best = amb["proposal"]["best"]
@@ -60,9 +100,13 @@ def headline(summary: dict) -> str:
                 f"at slip {best['slip']:g}, load {best['load_N']:g} N to tell them apart")
     if verdict == "unexplained":
         where = summary["unexplained"]["where"]
-        return "unexplained: the model misfits and no library effect explains it" + (
+        text = "unexplained: the model misfits and no library effect explains it" + (
             f"; largest residuals — {where[0]}" if where else "")
-    return "none: the calibrated model fits within the measurement noise; nothing added"
+    else:
+        text = "none: the calibrated model fits within the measurement noise; nothing added"
+    if summary.get("notes"):
+        text += f" ({summary['notes'][0]})"
+    return text
 
 
 def write_report(result, summary: dict, out_dir: Path, plots: dict[str, str] | None) -> Path:
@@ -91,7 +135,16 @@ def write_report(result, summary: dict, out_dir: Path, plots: dict[str, str] | N
         f"({n['method']}, {n['dof']} dof)" for n in summary["noise"]))
     for message in summary.get("messages", []):
         add(f"- note: {message}")
+    add(f"- noise scale: {summary['noise_scale']}")
     add("")
+    if summary.get("findings") or summary.get("notes"):
+        add("## Findings beside the verdict")
+        add("")
+        for text in summary.get("findings", []):
+            add(f"- {text}")
+        for text in summary.get("notes", []):
+            add(f"- {text}")
+        add("")
     add("## Before and after")
     add("")
     add("| channel | start RMSE | baseline RMSE | final RMSE | start held-out | "
@@ -121,8 +174,15 @@ def write_report(result, summary: dict, out_dir: Path, plots: dict[str, str] | N
     for g in cv["groups"]:
         add(f"  - {g['group']}: " + ", ".join(
             f"{c} RMSE {_fmt(v)} {CHANNEL_UNITS[c]}" for c, v in g["holdout_rmse"].items()))
+    for g in cv.get("refused_groups", []):
+        add(f"  - {g['group']}: not held out, {g['reason']}")
+    rows = det.get("held_out_rows")
+    if rows:
+        add(f"- held-out rows: χ² = {_fmt(rows['chi2'])} on {rows['n_values']} values, "
+            f"p = {_fmt(rows['p_value'], 3)}; " + ", ".join(
+                f"{c} RMSE {_fmt(v)} {CHANNEL_UNITS[c]}" for c, v in rows["rmse"].items()))
     if det["parameters_at_implausible_bounds"]:
-        add(f"- pressed against plausible bounds: "
+        add(f"- at a bound of their range (a finding, not misfit): "
             f"{', '.join(det['parameters_at_implausible_bounds'])}")
     add(f"- misfit detected: **{'yes' if det['misfit'] else 'no'}**"
         + (f" — {'; '.join(det['reasons'])}" if det["reasons"] else ""))
@@ -137,12 +197,13 @@ def write_report(result, summary: dict, out_dir: Path, plots: dict[str, str] | N
     add("")
     add("## Candidate effects")
     add("")
-    add("| round | effect | value [95% CI] | ΔBIC | explains | held-out χ² | verdict |")
+    add("| round | effect | value [95% CI] | ΔBIC | explains | held-out gain ± SE | verdict |")
     add("|---|---|---|---|---|---|---|")
     for c in summary["candidates"]:
         unit = get_effect(c["name"]).unit
-        held = ("—" if c["holdout_chi2"] is None
-                else f"{_fmt(c['reference_holdout_chi2'])} → {_fmt(c['holdout_chi2'])}")
+        gain = c.get("holdout_gain")
+        held = ("—" if not gain or gain["mean_gain"] is None
+                else f"{_fmt(gain['mean_gain'], 3)} ± {_fmt(gain['se'], 2)}")
         verdict = "**accepted**" if c["accepted"] else ("; ".join(c["reasons"]) or "passes")
         add(f"| {c['round']} | {c['name']} | {_fmt(c['value'])} [{_fmt(c['ci'][0])}, "
             f"{_fmt(c['ci'][1])}] {unit} | {_fmt(c['delta_bic'])} | "
@@ -153,7 +214,9 @@ def write_report(result, summary: dict, out_dir: Path, plots: dict[str, str] | N
         f"neutral value, the value is inside its plausible range, it explains at least "
         f"{100 * s['min_explained_fraction']:.0f}% of the excess misfit or leaves none the "
         f"lack-of-fit test detects (p ≥ {s['detection_alpha']:g}), and the cross-validated "
-        "held-out χ² falls. Two candidates within ΔBIC "
+        f"held-out error falls by more than {s['holdout_gain_se']:g} standard errors of the "
+        "paired gain (per held-out value, in units of σ²). ΔBIC and the explained share use "
+        "the data χ² alone, never a prior's penalty. Two candidates within ΔBIC "
         f"{s['ambiguity_delta_bic']:g} (or {s['strong_delta_bic']:g} when they change the "
         "predictions alike) are ambiguous.")
     add("")
@@ -177,6 +240,13 @@ def write_report(result, summary: dict, out_dir: Path, plots: dict[str, str] | N
                 + ("" if o["measured_already"] else "; a channel this dataset lacks")
                 + ("" if o["within_measured_range"] else "; outside the measured range")
                 + ")")
+        add("")
+    check = summary.get("held_out_rows_check")
+    if check:
+        add("## Held-out rows")
+        add("")
+        add(f"{check['text']} (paired gain {_fmt(check['mean_gain'], 3)} ± "
+            f"{_fmt(check['se'], 2)} per value, {check['n_values']} values).")
         add("")
     if summary["unexplained"]:
         un = summary["unexplained"]
@@ -203,12 +273,16 @@ def write_report(result, summary: dict, out_dir: Path, plots: dict[str, str] | N
             f"[{_fmt(p['final_ci'][0])}, {_fmt(p['final_ci'][1])}] | {_fmt(p['shift'], 3)} | "
             f"{_fmt(p['shift_in_sigma'], 3)} |")
     add("")
+    add("Intervals are clipped to the parameter's range; a clipped side is listed below.")
+    add("")
     flagged = [p for p in summary["baseline"]["parameters"] if p["at_bound"]
-               or p["strong_correlations"]]
+               or p["strong_correlations"] or p.get("ci_truncated")]
     for p in flagged:
         notes = []
         if p["at_bound"]:
             notes.append(f"at a bound of [{_fmt(p['bounds'][0])}, {_fmt(p['bounds'][1])}]")
+        if p.get("ci_truncated"):
+            notes.append(f"95% CI truncated at its {' and '.join(p['ci_truncated'])} bound")
         if p["strong_correlations"]:
             notes.append("correlated with " + ", ".join(
                 f"{c['with']} (r = {c['r']:+.2f})" for c in p["strong_correlations"]))
@@ -241,17 +315,19 @@ def write_report(result, summary: dict, out_dir: Path, plots: dict[str, str] | N
 
 def write_outputs(result, out_dir, plots: bool = True, extra: dict | None = None) -> dict:
     """report.md, summary.json, model.json and the figures; returns the summary."""
-    out_dir = Path(out_dir)
-    out_dir.mkdir(parents=True, exist_ok=True)
+    out_dir = check_out_dir(out_dir)
     summary = jsonable({**result.summary(), **(extra or {})})
     result.final_model.save(out_dir / "model.json")
+    (out_dir / RIG_FILE).write_text(json.dumps(jsonable(
+        {"source": result.dataset.source, "rig_estimates": summary["rig_estimates"]}),
+        indent=1) + "\n")
     figure_files = None
     if plots:
         from .plots import write_all
 
         figure_files = write_all(result, out_dir)
     summary["files"] = {"report": "report.md", "model": "model.json",
-                        "summary": "summary.json", **(figure_files or {})}
+                        "summary": "summary.json", "rig": RIG_FILE, **(figure_files or {})}
     write_report(result, summary, out_dir, figure_files)
     (out_dir / "summary.json").write_text(json.dumps(summary, indent=1) + "\n")
     return summary

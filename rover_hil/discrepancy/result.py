@@ -44,6 +44,8 @@ class DiscrepancyResult:
     settings: Settings
     timings: dict
     messages: list[str] = field(default_factory=list)
+    # Explicit held-out rows: the final model against the baseline on them (None without).
+    rows_check: dict | None = None
 
     @property
     def final_model(self) -> WheelModel:
@@ -68,6 +70,29 @@ class DiscrepancyResult:
                          f"{self.verdict}"),
         )
         return replace(self.final.fit.model, parameters=parameters, calibration=record)
+
+    def rig_estimates(self) -> dict[str, dict]:
+        """What these data say about each instrument effect of the test bed (value and
+        standard error), for a later run on the same rig (``rig.json``, ``--rig``): the
+        accepted value, else the first-round fit's; estimates passed in and not tested
+        here are carried on unchanged."""
+        out = {name: {"value": value, "se": se, "from": "carried over (not tested here)"}
+               for name, (value, se) in self.settings.rig.items()}
+        final = self.final.fit
+        for name, value in final.model.effects:
+            if get_effect(name).scope == "instrument" and name in final.problem.names:
+                out[name] = {"value": value, "se": final.standard_error(name),
+                             "from": f"{self.dataset.source} (accepted)"}
+        accepted = {n for n, _ in final.model.effects}
+        for c in sorted(self.candidates, key=lambda c: c.round):
+            if (get_effect(c.name).scope != "instrument" or c.name in accepted or c.partner
+                    or c.round != 1):
+                continue
+            se = c.fit.standard_error(c.name)
+            if math.isfinite(se) and se > 0:
+                out[c.name] = {"value": c.value, "se": se,
+                               "from": f"{self.dataset.source} (tested, not added)"}
+        return out
 
     def held_out_rmse(self, model: WheelModel) -> dict[str, float] | None:
         if self.held_out is None:
@@ -127,6 +152,10 @@ class DiscrepancyResult:
                 "cv_p": detection["cross_validation_p"],
                 "parameters": fit.parameter_table(),
                 "at_bounds": list(fit.at_bounds),
+                "bound_findings": detection["bound_findings"],
+                # Per point, model − measured when its group was held out (null where
+                # the point was not scored), in the order of the fitted data.
+                "cv_residuals": {c: [float(x) for x in r] for c, r in cv.residuals.items()},
             }
 
         return {
@@ -149,6 +178,12 @@ class DiscrepancyResult:
             "parameter_shifts": self.parameter_shifts(),
             "noise": [self.noise[c].to_dict(c) for c in channels],
             "detection": self.baseline.detection,
+            "findings": [f["text"] for f in self.final.detection["bound_findings"]],
+            "notes": self.baseline.detection["notes"],
+            "held_out_rows_check": self.rows_check,
+            "noise_scale": ("one σ per channel for every test (CIs, BIC, lack of fit, "
+                            "held-out comparisons), never rescaled by a fit's reduced χ²"),
+            "rig_estimates": self.rig_estimates(),
             "localisation": self.baseline.localisation["flagged"][:12],
             "final_localisation": self.final.localisation["flagged"][:12],
             "ambiguous": self.ambiguity,
@@ -167,6 +202,8 @@ class DiscrepancyResult:
                          "same_signature_cosine": self.settings.same_signature_cosine,
                          "min_explained_fraction": self.settings.min_explained_fraction,
                          "detection_alpha": self.settings.detection_alpha,
+                         "holdout_gain_se": self.settings.holdout_gain_se,
+                         "rig": {k: list(v) for k, v in self.settings.rig.items()},
                          "options": asdict(self.start_model.options)},
             "messages": self.messages,
             "timings_s": self.timings,

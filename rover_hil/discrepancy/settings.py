@@ -1,11 +1,13 @@
 """The settings of a discrepancy run: what is fitted, what is tested, and the evidence
-thresholds that decide (their meaning is set out in :mod:`.workflow`)."""
+thresholds that decide (each defined, with its source, in :mod:`.thresholds`; what they
+decide is set out in :mod:`.workflow`)."""
 
 from __future__ import annotations
 
 from collections.abc import Callable
 from dataclasses import dataclass, field, replace
 
+from . import thresholds as T
 from .errors import DiscrepancyError
 from .parameters import FitParameter, fit_parameter
 
@@ -21,13 +23,17 @@ class Settings:
     noise: dict[str, float] = field(default_factory=dict)
     starts: int = 6
     max_effects: int = 2
-    accept_delta_bic: float = 10.0
-    ambiguity_delta_bic: float = 2.0
-    strong_delta_bic: float = 6.0
-    same_signature_cosine: float = 0.95
-    min_explained_fraction: float = 0.8
-    detection_alpha: float = 1e-3
+    accept_delta_bic: float = T.ACCEPT_DELTA_BIC
+    ambiguity_delta_bic: float = T.AMBIGUITY_DELTA_BIC
+    strong_delta_bic: float = T.STRONG_DELTA_BIC
+    same_signature_cosine: float = T.SAME_SIGNATURE_COSINE
+    min_explained_fraction: float = T.MIN_EXPLAINED_FRACTION
+    detection_alpha: float = T.DETECTION_ALPHA
+    holdout_gain_se: float = T.HOLDOUT_GAIN_SE
     max_cross_validated: int = 3
+    # Instrument effects estimated on an earlier run on the same rig (rig.json):
+    # effect name -> (value, standard error); they bound the effect here.
+    rig: dict[str, tuple[float, float]] = field(default_factory=dict)
     seed: int = 0
     progress: Callable[[str], None] | None = None
 

@@ -2,10 +2,11 @@
 
 The verdict is ``named`` when effects were accepted, else ``ambiguous`` when two explain
 the data equally well, else ``unexplained`` when the baseline misfits and no library
-effect passes, else ``none``. The final model is judged as the baseline was
-(:mod:`.detect`); when misfit remains (verdict ``unexplained``, or ``named`` with misfit
-left after the effects), the "unexplained" block says what remains, where, and why the
-closest candidate was not accepted.
+effect passes, else ``none``. A parameter at a bound of its range is a finding reported
+beside the verdict, never a verdict (:func:`.detect.bound_findings`). The final model is
+judged as the baseline was (:mod:`.detect`); when misfit remains (verdict
+``unexplained``, or ``named`` with misfit left after the effects), the "unexplained"
+block says what remains, where, and why the closest candidate was not accepted.
 """
 
 from __future__ import annotations
@@ -19,10 +20,10 @@ from .settings import Settings
 VERDICTS = ("named", "none", "ambiguous", "unexplained")
 
 
-def conclude(naming: Naming, grouping: Grouping, noise,
-             settings: Settings) -> tuple[str, Assessment, dict | None]:
+def conclude(naming: Naming, grouping: Grouping, noise, settings: Settings,
+             held_out=None) -> tuple[str, Assessment, dict | None]:
     """The verdict, the final model judged against the noise, and the unexplained block."""
-    final = assess(naming.final, naming.final_cv, grouping, noise, settings)
+    final = assess(naming.final, naming.final_cv, grouping, noise, settings, held_out)
     if naming.accepted:
         verdict = "named"
     elif naming.ambiguity is not None:
