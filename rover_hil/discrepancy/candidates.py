@@ -115,6 +115,8 @@ class Candidate:
             "ci_truncated": self.fit.ci_truncated(self.name),
             "range": list(effect.range),
             "delta_chi2": self.delta_chi2,
+            "chi2": self.fit.chi2,  # data χ² of the fit with the effect
+            "prior_chi2": self.fit.chi2_prior,
             "delta_bic": self.delta_bic,
             "explained_fraction": self.explained_fraction,
             "remaining_misfit_p": self.remaining_misfit_p,
