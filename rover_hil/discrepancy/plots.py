@@ -111,6 +111,11 @@ def candidate_class(candidate) -> str:
     return "tab:gray"
 
 
+def legend_entries(colors: list[str]) -> list[tuple[str, str]]:
+    """(colour, meaning) for the colours that ``colors`` (the bars') actually use."""
+    return [(color, label) for color, label in CANDIDATE_CLASSES if color in colors]
+
+
 def candidate_ranking(result, path: Path) -> Path:
     from matplotlib.patches import Patch
 
@@ -128,8 +133,7 @@ def candidate_ranking(result, path: Path) -> Path:
     ax.set_xlabel("ΔBIC against the model without it (larger is better)")
     ax.set_title(f"candidate effects — verdict: {result.verdict}")
     # The legend names only the colours the bars have.
-    handles = [Patch(color=color, label=label) for color, label in CANDIDATE_CLASSES
-               if color in colors]
+    handles = [Patch(color=color, label=label) for color, label in legend_entries(colors)]
     ax.legend(handles=[*handles, line], fontsize=7)
     fig.tight_layout()
     fig.savefig(path, dpi=110)

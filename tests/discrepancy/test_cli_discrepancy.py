@@ -5,12 +5,14 @@ from __future__ import annotations
 
 import csv
 import json
+from types import SimpleNamespace
 
 import numpy as np
 import pytest
 from click.testing import CliRunner
 
 from rover_hil.cli import main
+from rover_hil.discrepancy.plots import candidate_class, legend_entries
 from rover_hil.discrepancy.synthetic import make_dataset
 from rover_hil.wheel.model import load_model
 
@@ -108,6 +110,8 @@ def small_csv(tmp_path):
     (["--columns", "slip=s,load_N=W,drawbar_pull_N=dp", "--params", "moon-dust"],
      "no parameter set or file named 'moon-dust'"),
     (["--columns", "speed=s"], "unknown target 'speed'"),
+    (["--columns", "slip=s,load_N=W,drawbar_pull_N=dp", "--rig", "absent.json"],
+     "cannot read absent.json"),
 ])
 def test_bad_input_is_one_sentence_and_a_nonzero_exit(small_csv, tmp_path, args, message):
     result = CliRunner().invoke(main, ["discrepancy", str(small_csv), *args, "--out",
@@ -151,3 +155,40 @@ def test_a_model_json_start_fixes_the_options_and_defaults_to_a_prior(grouser_ru
     assert summary["settings"]["soil_mode"] == "prior"
     # The earlier run's grouser stays in the model and is refitted within its prior.
     assert [e["name"] for e in summary["baseline"]["effects"]] == ["grouser"]
+
+
+@pytest.mark.parametrize("where", ["/proc/nope", "a-file/out"])
+def test_an_output_folder_that_cannot_be_written_fails_before_fitting(small_csv, tmp_path,
+                                                                     where):
+    (tmp_path / "a-file").write_text("not a folder")
+    out = where if where.startswith("/") else str(tmp_path / where)
+    result = CliRunner().invoke(main, ["discrepancy", str(small_csv), "--columns",
+                                       "slip=s,load_N=W,drawbar_pull_N=dp", "--out", out])
+    assert result.exit_code != 0
+    assert f"cannot write the results to {out}" in result.output
+    assert "Traceback" not in result.output and "calibrating" not in result.output
+
+
+def test_rig_estimates_written_by_one_run_are_read_by_the_next(grouser_run, small_csv, tmp_path):
+    _, out = grouser_run
+    rig = json.loads((out / "rig.json").read_text())["rig_estimates"]
+    assert {"dp_sensor_offset", "torque_sensor_offset", "sinkage_sensor_offset"} <= set(rig)
+    result = CliRunner().invoke(main, ["discrepancy", str(small_csv), "--columns",
+                                       "slip=s,load_N=W,drawbar_pull_N=dp",
+                                       "--rig", str(out / "rig.json"), "--out",
+                                       str(tmp_path / "o"), "--json", "--quiet", "--no-plots"])
+    assert result.exit_code == 0, result.output
+    summary = json.loads(result.stdout)
+    assert summary["settings"]["rig"] == {k: [v["value"], v["se"]] for k, v in rig.items()}
+    offset = next(c for c in summary["candidates"] if c["name"] == "dp_sensor_offset")
+    assert offset["reference_estimate"]["se"] == pytest.approx(rig["dp_sensor_offset"]["se"])
+
+
+def test_the_candidate_legend_names_only_colours_its_bars_have():
+    rejected = SimpleNamespace(accepted=False, reasons=["BIC falls by 1.2 < 10"])
+    accepted = SimpleNamespace(accepted=True, reasons=[])
+    colors = [candidate_class(c) for c in (rejected, rejected)]
+    assert [label for _, label in legend_entries(colors)] == [
+        "rejected (see the report for why)"]
+    colors = [candidate_class(c) for c in (accepted, rejected)]
+    assert {color for color, _ in legend_entries(colors)} == set(colors)

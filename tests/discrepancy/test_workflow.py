@@ -7,9 +7,15 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from rover_hil.discrepancy.baseline import calibrate_baseline, prepare
+from rover_hil.discrepancy.diagnostics import Grouping, cross_validate, holdout_groups
+from rover_hil.discrepancy.errors import DiscrepancyError
+from rover_hil.discrepancy.report import jsonable
 from rover_hil.discrepancy.synthetic import TRUE_SOIL, make_dataset, true_model
 from rover_hil.discrepancy.workflow import Settings, run_discrepancy
 from rover_hil.wheel.model import WheelModel
+
+from .conftest import assert_accepted_effects_are_supported
 
 REQUIRED_SUMMARY_KEYS = {"verdict", "effects", "candidates", "baseline", "final",
                          "parameter_shifts"}
@@ -45,6 +51,10 @@ def test_a_hidden_grouser_is_named_and_unbiases_the_soil():
         assert summary["final"]["holdout_rmse"][c] <= summary["baseline"]["holdout_rmse"][c]
     ranked = [c["name"] for c in summary["candidates"] if c["round"] == 1]
     assert ranked[0] == "grouser"
+    assert_accepted_effects_are_supported(jsonable(summary))
+    grouser = next(c for c in summary["candidates"] if c["accepted"])
+    gain = grouser["holdout_gain"]
+    assert gain["improves"] and gain["mean_gain"] > 2 * gain["se"] > 0
 
 
 def test_two_hidden_effects_are_both_named():
@@ -97,6 +107,11 @@ def test_an_effect_not_in_the_library_is_unexplained_never_misnamed(distortion, 
     assert summary["verdict"] == "unexplained"
     assert summary["effects"] == []
     assert summary["unexplained"]["reasons"]
+    # One noise scale for ΔBIC and the intervals: an effect strong by ΔBIC has an
+    # interval that excludes "no effect" (unless it sits on the edge of its range).
+    for c in result.candidates:
+        if c.delta_bic >= result.settings.accept_delta_bic and not c.at_bound:
+            assert c.ci_excludes_default, (c.name, c.delta_bic, c.ci)
 
 
 def test_unexplained_says_where():
@@ -105,21 +120,29 @@ def test_unexplained_says_where():
     assert any("drawbar_pull_N" in w and "slip 0.2 to 0.4" in w for w in where)
 
 
-def test_held_out_rows_are_never_used_in_fitting():
+def test_held_out_rows_are_never_fitted_and_withdraw_what_they_contradict():
+    """Explicit held-out rows never enter a fit; they confirm what was named, and rows
+    the named effect predicts worse (beyond the spread of that loss) withdraw it."""
     data = make_dataset({"dp_sensor_offset": 1.0}, seed=14)
     held_mask = data.load_N == 40.0
     fit_part, held = data.subset(~held_mask), data.subset(held_mask)
-    corrupted = held.subset(np.ones(held.n_points, dtype=bool))
-    corrupted.channels["drawbar_pull_N"][:] += 100.0
+    contradicting = held.subset(np.ones(held.n_points, dtype=bool))
+    contradicting.channels["drawbar_pull_N"][:] -= 100.0
     a = run_discrepancy(fit_part, WheelModel(), held)
-    b = run_discrepancy(fit_part, WheelModel(), corrupted)
-    assert a.final.fit.values() == b.final.fit.values()
-    assert a.verdict == b.verdict == "named"
+    b = run_discrepancy(fit_part, WheelModel(), contradicting)
+    assert a.baseline.fit.values() == b.baseline.fit.values()
+    assert a.verdict == "named" and [c.name for c in a.accepted] == ["dp_sensor_offset"]
     sa, sb = a.summary(), b.summary()
+    assert sa["holdout"]["kind"] == "rows"
+    assert sa["held_out_rows_check"]["improves"]
     assert sa["final"]["holdout_rmse"]["drawbar_pull_N"] < sa["baseline"]["holdout_rmse"][
         "drawbar_pull_N"]
-    assert sb["final"]["holdout_rmse"]["drawbar_pull_N"] > 50.0
-    assert sa["holdout"]["kind"] == "rows"
+    # The same search on the same fitting data found the offset; the held-out rows say
+    # it makes them worse, so it is withdrawn and the report says why.
+    assert sb["held_out_rows_check"]["withdrawn"]
+    assert sb["verdict"] != "named" and sb["effects"] == []
+    assert any("withdrawn" in m for m in sb["messages"])
+    assert any("held-out rows" in r for r in sb["detection"]["reasons"])
 
 
 def test_calibrating_on_one_wheel_and_testing_another_on_the_same_soil():
@@ -133,3 +156,67 @@ def test_calibrating_on_one_wheel_and_testing_another_on_the_same_soil():
     # Soil effects were held to what the smooth wheel saw on the same soil.
     exit_candidate = next(c for c in result.candidates if c.name == "exit_angle")
     assert exit_candidate.reference_estimate is not None
+
+
+def test_fold_fits_never_see_their_held_out_points():
+    """Changing the measurements of one held-out group changes nothing about how that
+    group is predicted: its fold fit neither fits those points nor starts from a fit
+    that did."""
+    clean = make_dataset({"grouser": 0.01}, seed=41)
+    grouping = holdout_groups(clean)
+    group = grouping.labels == 0
+    moved = clean.subset(np.ones(clean.n_points, dtype=bool))
+    moved.channels["drawbar_pull_N"][group] += 5.0
+    predictions = []
+    for data in (clean, moved):
+        settings = Settings()
+        setup = prepare(data, WheelModel(), settings)
+        fit, _ = calibrate_baseline(data, WheelModel(), setup, Settings(noise={
+            c: 0.3 for c in data.measured_channels}))
+        cv = cross_validate(fit, grouping)
+        predictions.append(cv.residuals["drawbar_pull_N"][group]
+                           + data.channels["drawbar_pull_N"][group])
+    assert np.allclose(predictions[0], predictions[1], rtol=0, atol=1e-9)
+
+
+def test_a_fold_with_too_few_training_points_is_refused():
+    data = make_dataset(seed=42, channels=("drawbar_pull_N",),
+                        slips=(0.1, 0.2, 0.3, 0.4, 0.5, 0.6, 0.7), loads=(30.0,), replicates=1)
+    setup = prepare(data, WheelModel(), Settings())
+    fit, _ = calibrate_baseline(data, WheelModel(), setup, Settings())
+    # Five points in one experiment, two in the other: without the five, two values are
+    # left for four parameters; without the two, five.
+    labels = np.array([0, 0, 0, 0, 0, 1, 1])
+    cv = cross_validate(fit, Grouping(labels, {0: "experiment a", 1: "experiment b"},
+                                      "experiment"))
+    assert [r["group"] for r in cv.refused] == ["experiment a"]
+    assert "too few points" in cv.refused[0]["reason"]
+    assert np.isnan(cv.residuals["drawbar_pull_N"][:5]).all()
+    assert np.isfinite(cv.residuals["drawbar_pull_N"][5:]).all()
+    assert cv.n_values == 2
+
+
+def test_no_more_values_than_parameters_is_refused_before_fitting():
+    data = make_dataset(seed=43, channels=("drawbar_pull_N",), slips=(0.2, 0.4, 0.6),
+                        loads=(30.0,), replicates=1)
+    with pytest.raises(DiscrepancyError, match="too few to calibrate 4 parameters"):
+        run_discrepancy(data, WheelModel())
+
+
+def test_an_instrument_offset_the_rig_bounded_is_not_named_on_the_next_wheel():
+    """A first run on the rig pins the drawbar-pull sensor's offset near 0; data from the
+    next wheel with a 1 N offset in them then cannot name an offset the rig excludes (the
+    misfit is left unexplained), while without the rig's estimate the same data do."""
+    first = run_discrepancy(make_dataset(seed=15), WheelModel())
+    rig = first.rig_estimates()
+    value, se = rig["dp_sensor_offset"]["value"], rig["dp_sensor_offset"]["se"]
+    assert abs(value) < 3 * se < 0.5
+    data = make_dataset({"dp_sensor_offset": 1.0}, seed=44)
+    free = run_discrepancy(data, WheelModel())
+    assert [c.name for c in free.accepted] == ["dp_sensor_offset"]
+    bounded = run_discrepancy(data, WheelModel(), settings=Settings(
+        rig={"dp_sensor_offset": (value, se)}))
+    assert "dp_sensor_offset" not in [c.name for c in bounded.accepted]
+    offset = next(c for c in bounded.candidates if c.name == "dp_sensor_offset")
+    assert offset.reference_estimate == {"value": pytest.approx(value), "se": pytest.approx(se)}
+    assert bounded.rig_estimates()["dp_sensor_offset"]["se"] <= se
