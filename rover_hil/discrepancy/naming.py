@@ -145,6 +145,8 @@ def name_effects(dataset: Dataset, setup: Setup, baseline: Assessment, grouping:
                 all_candidates.append(c)
             accepted = list(pair)
             current, current_cv = pair[0].fit, pair[0].cv
+    if not accepted and ambiguity is None and first_round:
+        _inform(first_round, baseline.cv, grouping, settings)
     rows_check = None
     if held_out is not None and accepted:
         rows_check = _check_rows(baseline.fit, current, held_out, settings)
@@ -162,6 +164,23 @@ def name_effects(dataset: Dataset, setup: Setup, baseline: Assessment, grouping:
     return Naming(baseline=baseline, final=current, final_cv=current_cv, accepted=accepted,
                   candidates=all_candidates, ambiguity=ambiguity, messages=messages,
                   rows_check=rows_check)
+
+
+def _inform(first_round: list[Candidate], baseline_cv: CrossValidation, grouping: Grouping,
+            settings: Settings) -> None:
+    """When nothing was accepted, the strongest first-round candidate (ΔBIC past the
+    threshold) that was rejected before cross-validation is cross-validated all the
+    same, so that the report can say how much it would have helped held-out points; it
+    stays rejected, with that reason added if the held-out error does not fall either."""
+    strong = [c for c in first_round if c.cv is None and not c.too_few_points
+              and c.delta_bic >= settings.accept_delta_bic]
+    if not strong or baseline_cv.too_few_points:
+        return
+    c = max(strong, key=lambda c: c.delta_bic)
+    settings.say(f"  cross-validating the closest candidate, {c.name}, for the report")
+    _cross_validate_candidate(c, baseline_cv, grouping, settings)
+    if not c.holdout_improves:
+        c.reasons.append(_holdout_reason(c))
 
 
 def _check_rows(baseline: FitResult, final: FitResult, held_out: Dataset,
