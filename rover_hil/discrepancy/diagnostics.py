@@ -34,7 +34,12 @@ from .calibrate import FitProblem, FitResult, calibrate, channel_values
 from .dataset import Dataset
 from .noise import NoiseEstimate, load_groups, replicate_labels
 from .parameters import effect_start_values, get_value
-from .thresholds import HOLDOUT_GAIN_SE, LOCAL_T_THRESHOLD, MIN_GROUP_POINTS
+from .thresholds import (
+    HOLDOUT_GAIN_SE,
+    LOCAL_T_THRESHOLD,
+    MIN_GROUP_POINTS,
+    MIN_GROUPS_FOR_GROUP_SPREAD,
+)
 
 SLIP_BANDS = (-1.0, -0.5, -0.05, 0.2, 0.4, 0.6, 0.8, 1.0)
 MAX_LOAD_GROUPS = 6
@@ -297,10 +302,12 @@ def paired_gain(reference: dict[str, np.ndarray], candidate: dict[str, np.ndarra
     ``reference`` and ``candidate`` are full-length held-out residuals per channel (NaN
     where a point was not scored). The gain per point is d = (r_ref² − r_cand²)/σ²: both
     models predict the same measurement, so the pairing takes the measurement's own
-    noise out. Its standard error is that of the mean of d over points, or, with three
-    or more groups, of the per-group sums (points of one group share one fold fit, so
-    they are not independent), whichever is larger. ``improves`` when the mean gain
-    exceeds ``k`` standard errors, ``worse`` when the loss does."""
+    noise out. Its standard error is that of the mean of d over points; with
+    :data:`.thresholds.MIN_GROUPS_FOR_GROUP_SPREAD` or more groups, that of the per-group
+    sums if larger (points of one group share one fold fit, so they are not quite
+    independent; with fewer groups that spread is itself too uncertain to judge by). The
+    per-group gains are returned too. ``improves`` when the mean gain exceeds ``k``
+    standard errors, ``worse`` when the loss does."""
     d_parts, g_parts = [], []
     rmse = {}
     for c in reference:
@@ -327,11 +334,12 @@ def paired_gain(reference: dict[str, np.ndarray], candidate: dict[str, np.ndarra
     mean = float(d.mean())
     se = float(d.std(ddof=1) / math.sqrt(n))
     unique = np.unique(groups)
-    if unique.size >= 3:
+    if unique.size >= MIN_GROUPS_FOR_GROUP_SPREAD:
         sums = np.array([d[groups == g].sum() - mean * np.sum(groups == g) for g in unique])
         se_groups = float(math.sqrt(unique.size / (unique.size - 1) * np.sum(sums**2)) / n)
         se = max(se, se_groups)
     out.update(mean_gain=mean, se=se, groups=int(unique.size),
+               group_gains=[float(d[groups == g].mean()) for g in unique],
                improves=bool(mean > 0 and mean > k * se),
                worse=bool(mean < 0 and -mean > k * se))
     return out

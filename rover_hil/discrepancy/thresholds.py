@@ -11,8 +11,10 @@ Evidence for an effect (the naming step):
   than a bare mention" apart on the same scale (0–2).
 - :data:`CI_LEVEL` = 0.95: the confidence level of every interval (convention).
 - :data:`HOLDOUT_GAIN_SE` = 2: a held-out gain counts only when it is at least two
-  standard errors of the paired per-point differences (and of their per-group sums,
-  whichever is larger). Heuristic: for normal differences about a one-sided 2.3 % level.
+  standard errors of the paired per-point differences (with at least
+  :data:`MIN_GROUPS_FOR_GROUP_SPREAD` = 5 held-out groups, of their per-group sums if
+  that is larger). Heuristic: for normal differences about a one-sided 2.3 % level; the
+  5 because a spread from fewer groups is itself too uncertain to judge by.
 - :data:`MIN_EXPLAINED_FRACTION` = 0.8: an effect must explain most of the excess data
   χ² (or leave none the lack-of-fit test detects). Heuristic.
 - :data:`SAME_SIGNATURE_COSINE` = 0.95: two refits whose noise-weighted prediction changes
@@ -53,6 +55,7 @@ STRONG_DELTA_BIC = 6.0
 AMBIGUITY_DELTA_BIC = 2.0
 CI_LEVEL = 0.95
 HOLDOUT_GAIN_SE = 2.0
+MIN_GROUPS_FOR_GROUP_SPREAD = 5
 MIN_EXPLAINED_FRACTION = 0.8
 SAME_SIGNATURE_COSINE = 0.95
 
