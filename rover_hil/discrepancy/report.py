@@ -205,8 +205,10 @@ def write_report(result, summary: dict, out_dir: Path, plots: dict[str, str] | N
         held = ("—" if not gain or gain["mean_gain"] is None
                 else f"{_fmt(gain['mean_gain'], 3)} ± {_fmt(gain['se'], 2)}")
         verdict = "**accepted**" if c["accepted"] else ("; ".join(c["reasons"]) or "passes")
+        clipped = (f" (clipped at its {' and '.join(c['ci_truncated'])} bound)"
+                   if c.get("ci_truncated") else "")
         add(f"| {c['round']} | {c['name']} | {_fmt(c['value'])} [{_fmt(c['ci'][0])}, "
-            f"{_fmt(c['ci'][1])}] {unit} | {_fmt(c['delta_bic'])} | "
+            f"{_fmt(c['ci'][1])}] {unit}{clipped} | {_fmt(c['delta_bic'])} | "
             f"{100 * c['explained_fraction']:.0f}% | {held} | {verdict} |")
     add("")
     s = summary["settings"]

@@ -10,7 +10,7 @@ import pytest
 from rover_hil.discrepancy.baseline import calibrate_baseline, prepare
 from rover_hil.discrepancy.diagnostics import Grouping, cross_validate, holdout_groups
 from rover_hil.discrepancy.errors import DiscrepancyError
-from rover_hil.discrepancy.report import jsonable
+from rover_hil.discrepancy.report import headline, jsonable
 from rover_hil.discrepancy.synthetic import TRUE_SOIL, make_dataset, true_model
 from rover_hil.discrepancy.workflow import Settings, run_discrepancy
 from rover_hil.wheel.model import WheelModel
@@ -220,3 +220,26 @@ def test_an_instrument_offset_the_rig_bounded_is_not_named_on_the_next_wheel():
     offset = next(c for c in bounded.candidates if c.name == "dp_sensor_offset")
     assert offset.reference_estimate == {"value": pytest.approx(value), "se": pytest.approx(se)}
     assert bounded.rig_estimates()["dp_sensor_offset"]["se"] <= se
+
+
+def test_a_load_group_too_small_to_hold_out_alone_becomes_load_bands():
+    """One point at a lighter load must not be a fold of its own, nor leave the other
+    fourteen to be predicted from it."""
+    data = make_dataset(seed=45, channels=("drawbar_pull_N",), slips=(0.1, 0.3, 0.5, 0.7, 0.9),
+                        loads=(30.0, 31.0, 32.0), replicates=1)
+    data.load_N[0] = 20.0
+    grouping = holdout_groups(data)
+    assert grouping.kind == "load band"
+    assert min(np.bincount(grouping.labels)) >= 3
+
+
+def test_a_design_too_small_to_cross_validate_says_so():
+    data = make_dataset(seed=46, channels=("drawbar_pull_N",),
+                        slips=(0.1, 0.25, 0.4, 0.55, 0.7, 0.85), loads=(30.0,), replicates=1)
+    result = run_discrepancy(data, WheelModel())
+    summary = jsonable(result.summary())
+    assert any("too few points to cross-validate" in n for n in summary["notes"])
+    assert summary["detection"]["cross_validation"]["p_value"] is None
+    assert summary["effects"] == []
+    if summary["verdict"] in ("none", "unexplained"):
+        assert "too few points" in headline(summary)
