@@ -4,7 +4,9 @@ much the gap shrinks once it is in.
 - :mod:`.dataset`: reading steady-state single-wheel measurements (CSV, mapped columns).
 - :mod:`.parameters`, :mod:`.calibrate`: the free parameters; bounded weighted least
   squares with uncertainties.
-- :mod:`.noise`, :mod:`.diagnostics`: noise, lack of fit, cross-validation, localisation.
+- :mod:`.noise`, :mod:`.diagnostics`, :mod:`.holdout`: noise, lack of fit,
+  cross-validation, localisation; held-out comparisons judged against their spread.
+- :mod:`.thresholds`: every threshold the workflow decides by, with its source.
 - :mod:`.workflow`: the whole procedure, run as phases: :mod:`.baseline` (calibrate),
   :mod:`.detect`, :mod:`.naming` (with :mod:`.candidates` and :mod:`.ambiguity`),
   :mod:`.verdict`; its :mod:`.settings` and its outcome, :mod:`.result`.

@@ -32,8 +32,8 @@ from .diagnostics import (
     holdout_groups,
     lack_of_fit,
     localise,
-    score_rows,
 )
+from .holdout import score_rows
 from .noise import NoiseEstimate
 from .settings import Settings
 from .thresholds import BOUND_TOLERANCE, MAX_ENTRY_DEG

@@ -39,9 +39,8 @@ from .diagnostics import (
     Grouping,
     cross_validate,
     lack_of_fit,
-    paired_gain,
-    score_rows,
 )
+from .holdout import paired_gain, score_rows
 from .settings import Settings
 
 
