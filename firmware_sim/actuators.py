@@ -1,4 +1,6 @@
-"""The motor-driver side of the boards: duty clamp, slew limit, watchdog."""
+"""The motor-driver side of the boards: duty clamp, slew limit, watchdog; and a PWM driver
+stuck at a duty (the injected fault ``pwm_stuck``, `rover_hil.fault_catalog`), which
+nothing the firmware does moves, the watchdog's forced zero included."""
 
 from __future__ import annotations
 
@@ -16,11 +18,12 @@ class DutyOutput:
         self.target = [0.0] * 4
         self.applied = [0.0] * 4
         self.settled = True
+        self.stuck: dict[int, float] = {}  # wheel → the duty its driver is stuck at
 
     def set_target(self, duties) -> None:
         limit = self.limit
         self.target = [min(limit, max(-limit, float(d))) for d in duties]
-        self.settled = self.target == self.applied
+        self._settle()
 
     def update(self) -> None:
         """One PWM update."""
@@ -29,13 +32,31 @@ class DutyOutput:
         step = self.max_step
         self.applied = [a + min(step, max(-step, t - a))
                         for a, t in zip(self.applied, self.target, strict=True)]
-        self.settled = self.target == self.applied
+        self._settle()
 
     def force_zero(self) -> None:
         """Watchdog: outputs off at once, set-points forgotten (no slew on the way down)."""
         self.target = [0.0] * 4
         self.applied = [0.0] * 4
-        self.settled = True
+        self._settle()
+
+    def stick(self, wheel: int, duty: float | None) -> None:
+        """The driver of ``wheel`` stuck at ``duty`` from now on (None: free again, slewing
+        from there to its set-point)."""
+        if duty is None:
+            self.stuck.pop(wheel, None)
+        else:
+            self.stuck[wheel] = float(duty)
+        self._settle()
+
+    def _settle(self) -> None:
+        if self.stuck:
+            stuck = self.stuck
+            self.applied = [stuck.get(w, a) for w, a in enumerate(self.applied)]
+            self.settled = all(t == a for w, (t, a) in enumerate(zip(self.target, self.applied, strict=True))
+                               if w not in self.stuck)
+        else:
+            self.settled = self.target == self.applied
 
 
 class Watchdog:

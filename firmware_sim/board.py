@@ -87,6 +87,7 @@ _MEASURED_HIGH = tuple(_FIELD_RANGES[name][1] for name in _MEASURED_FIELDS)
 
 
 _EXTERNAL_VELOCITY_FLAGS = int(ExternalVelocityFlags.VALID | ExternalVelocityFlags.SIMULATED)
+_EXTERNAL_VELOCITY_LOST = int(ExternalVelocityFlags.SIMULATED)  # the sensor fault
 
 
 def wire_time(time_s: float) -> float:
@@ -126,7 +127,7 @@ class Board:
     by `next_deadline`."""
 
     def __init__(self, config: BoardConfig, plant, link, now: float, *,
-                 max_telemetry_rate_hz: float | None = None):
+                 max_telemetry_rate_hz: float | None = None, faults=None):
         self.config = config
         self.plant = plant
         self.link = link
@@ -146,6 +147,12 @@ class Board:
         self._reply_at: float | None = None  # while a received message is handled
         self._set_rate(config.telemetry_rate_hz, now)
         self._next_sync = now + SYNC_PERIOD_S
+        # Injected faults (`firmware_sim.faults.BoardFaults`), and whether lockstep follows
+        # the wall clock meanwhile (a fault cut the host off: see `follow_clock`).
+        self.faults = faults or None
+        self._free_running = False
+        if self.faults is not None:
+            self.faults.attach(self)
 
     # ---- configuration -------------------------------------------------------------------
 
@@ -169,6 +176,8 @@ class Board:
         """One thing the link received at ``arrived_at``: a message, or a frame it could not
         decode. An answer leaves ``response_time_s`` after its command arrived (a paced
         link holds it until then)."""
+        if self.faults is not None and self.faults.before_receive(item, arrived_at):
+            return  # a board that stopped answering
         self._reply_at = arrived_at + self.config.response_time_s
         try:
             if type(item) is Frame:
@@ -232,7 +241,7 @@ class Board:
     def _set_duty(self, frame, now: float) -> None:
         fields = frame.fields
         self.counters.set_duty_rx += 1
-        if self.watchdog.latched:
+        if self.watchdog.latched or (self.faults is not None and self.faults.refuses_commands):
             self._nack(frame.seq, MESSAGES["SET_DUTY"].type_id, ErrorCode.BAD_STATE)
             return
         self.watchdog.feed(now)
@@ -279,9 +288,11 @@ class Board:
 
     def poll(self, now: float) -> None:
         """Timers: watchdog, and in realtime telemetry streaming and clock catch-up."""
+        if self.faults is not None:
+            self.faults.update(now)
         if self.watchdog.expired(now):
             self._trip_watchdog(now)
-        if self.lockstep:
+        if self.lockstep and not self._free_running:
             return
         if now >= self._next_telemetry:
             self._sync(now)
@@ -295,12 +306,12 @@ class Board:
             self._next_sync = now + SYNC_PERIOD_S
 
     def next_deadline(self) -> float:
-        if self.lockstep:
+        if self.lockstep and not self._free_running:
             return self.watchdog.deadline
         return min(self.watchdog.deadline, self._next_telemetry, self._next_sync)
 
     def _trip_watchdog(self, now: float) -> None:
-        if not self.lockstep:
+        if not self.lockstep or self._free_running:
             self._sync(now)
         self.output.force_zero()
         self.watchdog.trip()
@@ -309,9 +320,34 @@ class Board:
         self._send("FAULT", {"time_s": wire_time(self.time_s), "cycle": self.last_cycle,
                              "fault_flags": int(FaultFlags.WATCHDOG), "wheel_mask": _ALL_WHEELS})
 
+    # ---- injected faults -----------------------------------------------------------------
+
+    def reboot(self, now: float) -> None:
+        """A reset (the ``board_reset`` fault), on the same plant and link: outputs off,
+        set-points and cycle forgotten, the power-up telemetry rate and watchdog timeout,
+        the watchdog armed at once, the sequence numbers from 0. (The board's clock is the
+        plant's and goes on.)"""
+        self.output.force_zero()
+        self.steer_setpoint = [0.0] * 4
+        self.last_cycle = 0
+        self._set_rate(self.config.telemetry_rate_hz, now)
+        self.watchdog.clear(self.config.watchdog_timeout_s)
+        self.watchdog.feed(now)
+        self.link.restart_sequence()
+
+    def follow_clock(self, now: float | None) -> None:
+        """Lockstep: from ``now`` on the plant follows the wall clock, as in realtime, while
+        a fault leaves the host no way to command the boards; None: lockstep again."""
+        self._free_running = now is not None
+        if now is not None:
+            self._epoch = now - self._steps * self.dt_s
+            self._next_sync = now + SYNC_PERIOD_S
+
     # ---- messages out --------------------------------------------------------------------
 
     def _send(self, name: str, fields: dict) -> None:
+        if self.faults is not None and self.faults.silent:
+            return
         self.link.send(name, fields, at=self._reply_at, quantised=False)
         self.counters.frames_tx += 1
 
@@ -341,7 +377,8 @@ class Board:
         limited = base | int(DriverStatus.CURRENT_LIMITED)
         fields.update(zip(DRIVER_STATUS_FIELDS, [limited if flag else base
                                                  for flag in sample.current_limited], strict=True))
-        fields["external_velocity_flags"] = _EXTERNAL_VELOCITY_FLAGS
+        fields["external_velocity_flags"] = (_EXTERNAL_VELOCITY_FLAGS if m.get("velocity_valid", True)
+                                             else _EXTERNAL_VELOCITY_LOST)
         return fields
 
 

@@ -36,6 +36,7 @@ from rover_hil.link.uart import BaudMismatch
 
 from .board import Board, wire_telemetry_limit_hz
 from .config import BoardConfig
+from .faults import BoardFaults
 from .plant_link import PlantError, PlantLink
 
 IDLE_WAKEUP_S = 0.05  # longest the loop sleeps: how soon it notices a stop request
@@ -53,11 +54,12 @@ class Emulator:
     """The boards' loop, the same for any link: timers, then what the link received."""
 
     def __init__(self, link, config: BoardConfig, plant, *, max_telemetry_rate_hz=None,
-                 clock=time.monotonic):
+                 clock=time.monotonic, faults: BoardFaults | None = None):
         self.link = link
         self._clock = clock  # the wall clock; a test steps its own
         self.stop_requested = False
-        self.board = Board(config, plant, link, clock(), max_telemetry_rate_hz=max_telemetry_rate_hz)
+        self.board = Board(config, plant, link, clock(), max_telemetry_rate_hz=max_telemetry_rate_hz,
+                           faults=faults)
 
     def run(self) -> None:
         board, link, clock = self.board, self.link, self._clock
@@ -93,6 +95,7 @@ class ServeOptions:
     can: CanConfig = field(default_factory=CanConfig)
     model: str | None = None  # wheel model.json for the plant (rover-hil discrepancy --out)
     model_description: str = "built-in wheel model (paper dry sand, no effects)"
+    faults: tuple = ()  # rover_hil.fault_catalog.FaultSpec, checked for this link
 
 
 @dataclass
@@ -204,16 +207,19 @@ def serve(config: BoardConfig, options: ServeOptions, announce=print) -> dict:
     try:
         # The link first: it fails fast (missing, busy), the plant's start-up is slow.
         boards = open_boards_link(options, config.time_mode == "lockstep")
+        faults = BoardFaults(options.faults, seed=config.seed)
+        boards.link.port = faults.wrap_port(boards.link.port, boards.link.kind, options.baud)
         plant = PlantLink(terrain=options.terrain, suspension=options.suspension,
                           dt_s=options.plant_dt_s, truth_log=options.truth_log,
                           model=options.model)
         plant.wait_ready(options.plant_start_timeout_s)
         emulator = Emulator(boards.link, config, plant,
-                            max_telemetry_rate_hz=boards.max_telemetry_rate_hz)
+                            max_telemetry_rate_hz=boards.max_telemetry_rate_hz, faults=faults)
         info = {**boards.reach, "pid": os.getpid(), "plant_pid": plant.pid,
                 "paced": boards.paced, "time_mode": config.time_mode, "seed": config.seed,
                 "terrain": options.terrain_name, "truth_log": options.truth_log,
-                "model": options.model, "wheel_model": options.model_description}
+                "model": options.model, "wheel_model": options.model_description,
+                "faults": [spec.text() for spec in options.faults]}
         announce(f"rover-hil boards listening on {boards.where} ({config.time_mode}, "
                  f"{boards.rate}, {'paced' if boards.paced else 'unpaced'}, terrain "
                  f"{options.terrain_name}, seed {config.seed}; plant pid {plant.pid}, "
@@ -231,7 +237,12 @@ def serve(config: BoardConfig, options: ServeOptions, announce=print) -> dict:
     finally:
         phase = "stopping"
         if emulator is not None:
+            if faults:
+                with contextlib.suppress(PlantError):  # a plant that died has nothing to log
+                    faults.finish(time.monotonic())
             stats = emulator.stats()
+            if faults:
+                stats["faults"] = faults.stats()
             stats["paced"] = boards.paced
             if boards.extra_stats is not None:
                 boards.extra_stats(stats)

@@ -104,6 +104,13 @@ class PlantLink:
             self.steps += sum(n for n, _ in request)
         return self.sample
 
+    def fault(self, request: bytes) -> None:
+        """Tell the plant of an injected fault (an OP_FAULT request; not answered)."""
+        try:
+            os.write(self._in, request)
+        except BrokenPipeError:
+            raise self._failure("went away") from None
+
     def _exchange(self, request: bytes) -> None:
         try:
             os.write(self._in, request)

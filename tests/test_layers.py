@@ -20,6 +20,7 @@ PACKAGES = ("protocol", "firmware_sim", "rover_hil")
 # Layer of a module, by the longest matching prefix of its dotted name.
 LAYERS = {
     "rover_hil.units": "units",
+    "rover_hil.fault_catalog": "fault_catalog",
     "protocol": "protocol",
     "rover_hil.link": "link",
     "rover_hil.wheel": "wheel",
@@ -37,19 +38,21 @@ LAYERS = {
 # What each layer may import besides itself: everything here is below it.
 ALLOWED = {
     "units": set(),
+    "fault_catalog": {"units"},
     "rover_hil": set(),
     "protocol": {"units"},
     "link": {"protocol", "units"},
     "wheel": {"units"},
     "plant.channel": set(),
     "plant": {"plant.channel", "wheel", "units"},
-    "firmware_sim": {"protocol", "link", "plant.channel", "units"},
+    "firmware_sim": {"protocol", "link", "plant.channel", "fault_catalog", "units"},
     "host": {"protocol", "link", "wheel", "units"},
     "discrepancy": {"wheel", "units"},
     "reports": {"plant", "plant.channel", "wheel", "units"},
-    "scenarios": {"host", "plant", "plant.channel", "link", "wheel", "protocol", "reports", "units"},
+    "scenarios": {"host", "plant", "plant.channel", "link", "wheel", "protocol", "reports",
+                  "fault_catalog", "units"},
     "cli": {"scenarios", "host", "plant", "plant.channel", "firmware_sim", "link", "wheel",
-            "discrepancy", "reports", "protocol", "units", "rover_hil"},
+            "discrepancy", "reports", "protocol", "fault_catalog", "units", "rover_hil"},
     "entry point": {"cli"},
 }
 

@@ -19,6 +19,7 @@ _COMMANDS = {
     "wheel": "wheel",
     "paper": "paper",
     "effects": "effects",
+    "faults": "faults",
     "discrepancy": "discrepancy",
     "emulate": "emulate",
     "drive": "drive",

@@ -66,10 +66,15 @@ from .can_options import can_bus_options, can_config_from
                    "`rover-hil discrepancy ... --out DIR`): its parameters, options and "
                    "physical effects. Default: the paper's dry sand, no effects.")
 @can_bus_options
+@click.option("--fault", "fault_specs", multiple=True, metavar="SPEC",
+              help="Inject a fault: KIND[:PARAM=VALUE,...][@START_S[+DURATION_S]] in board "
+                   "time, e.g. byte_loss:rate=0.01@2+3 (repeatable; `rover-hil faults` lists "
+                   "the kinds). Added to the --scenario's [[faults]]; logged beside the truth "
+                   "log (truth-faults.csv).")
 @click.option("--json", "as_json", is_flag=True, help="Print the exit statistics as JSON.")
 def emulate(link, use_pty, port, baud, pace, lockstep, terrain, scenario, suspension, seed,
             control_period, telemetry_rate, watchdog, response_time, truth_log,
-            ready_file, stats_file, model, as_json, **can_kwargs):
+            ready_file, stats_file, model, fault_specs, as_json, **can_kwargs):
     """Emulated rover boards and the plant behind them, until SIGINT or SIGTERM."""
     can_config = can_config_from(can_kwargs)
     if use_pty and port:
@@ -82,6 +87,7 @@ def emulate(link, use_pty, port, baud, pace, lockstep, terrain, scenario, suspen
     if scenario is not None:
         terrain = scenario
     terrain_spec = _terrain(terrain)
+    faults = _faults(scenario, fault_specs, link)
     model_description = _model_description(model)
     try:
         config = BoardConfig(time_mode="lockstep" if lockstep else "realtime",
@@ -93,7 +99,8 @@ def emulate(link, use_pty, port, baud, pace, lockstep, terrain, scenario, suspen
     options = ServeOptions(port=port, baud=baud, pace=pace, terrain=terrain_spec,
                            terrain_name=terrain, suspension=suspension, truth_log=truth_log,
                            ready_file=ready_file, stats_file=stats_file, link=link,
-                           can=can_config, model=model, model_description=model_description)
+                           can=can_config, model=model, model_description=model_description,
+                           faults=faults)
     try:
         stats = serve(config, options, announce=lambda text: click.echo(text))
     except EmulatorError as exc:
@@ -117,6 +124,27 @@ def _terrain(text: str) -> dict:
     except TerrainError as exc:
         raise click.ClickException(str(exc)) from None
     return spec
+
+
+def _faults(scenario: str | None, specs: tuple[str, ...], link: str) -> tuple:
+    """The scenario's [[faults]] then the --fault specs, each checked for ``link``."""
+    from rover_hil.fault_catalog import FaultError, check_link, parse_fault
+    from rover_hil.plant.terrain import TerrainError, parse_terrain
+    from rover_hil.scenarios import ScenarioError, load_scenario
+
+    faults = []
+    try:
+        if scenario is not None:
+            try:
+                parse_terrain(scenario)  # a terrain's short form has no faults
+            except TerrainError:
+                faults += load_scenario(scenario).faults
+        faults += [parse_fault(text) for text in specs]
+        for spec in faults:
+            check_link(spec, link)
+    except (FaultError, ScenarioError) as exc:
+        raise click.UsageError(str(exc)) from None
+    return tuple(faults)
 
 
 def _model_description(path: str | None) -> str:

@@ -97,6 +97,10 @@ class MessageLink(_Named, ABC):
         """The sequence number the next `send` uses."""
         return self._seq
 
+    def restart_sequence(self) -> None:
+        """Number the next message 0 again, as a sender that reset does."""
+        self._seq = 0
+
     def _take_seq(self) -> int:
         seq = self._seq
         self._seq = (seq + 1) & 0xFFFF

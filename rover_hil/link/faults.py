@@ -1,5 +1,9 @@
 """Seeded faults on a link's raw units, one direction at a time, for tests and fault runs.
 
+(The faults a user injects with ``rover-hil emulate --fault`` are
+`rover_hil.link.fault_injection.LinkFaultPort`, which reuses `FrameCorruptor` and
+`FrameFaulter` below for whole frames.)
+
 `FaultyPort` wraps any `Port` and passes what is read and what is written through an
 injector per direction; each injector counts what it did, so that a test can check that
 the receiver counted, skipped and recovered from exactly that. Deterministic for a given
@@ -24,7 +28,6 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 
-import can
 import numpy as np
 
 from protocol import MAX_STUFFED_LEN, MAX_WIRE_LEN
@@ -231,11 +234,13 @@ class FrameFaulter:
 
 
 def _data(frame) -> bytes:
-    return bytes(frame.data) if isinstance(frame, can.Message) else frame[1]
+    return frame[1] if isinstance(frame, tuple) else bytes(frame.data)
 
 
 def _with_data(frame, data: bytes):
-    if isinstance(frame, can.Message):
+    if not isinstance(frame, tuple):  # a python-can Message (python-can is loaded then)
+        import can
+
         return can.Message(arbitration_id=frame.arbitration_id, data=data,
                            is_extended_id=frame.is_extended_id, timestamp=frame.timestamp,
                            channel=frame.channel, is_rx=frame.is_rx)

@@ -17,6 +17,13 @@ All little-endian, fixed size per part, no framing needed on a pipe:
   runs the segments in order (a lone segment of 0 steps samples without advancing) and is
   answered by one ``RESPONSE``; ``OP_QUIT`` (no segments), or end of file on stdin, ends
   the process cleanly.
+- ``OP_FAULT`` tells the plant of an injected fault (`rover_hil.fault_catalog`), whatever
+  its layer, so that its truth log holds it, at the plant time it happened: the
+  ``REQUEST`` header's four f64 are the action (1 start, 0 end, 2 scheduled), a wheel
+  mask (bit i: wheel i; 0 for a fault that is not the motors' physics), the motor mode
+  and torque share to set on those wheels (`rover_hil.plant.step`), and its segment count
+  is the length of the UTF-8 JSON record that follows (``kind``, ``layer``, ``spec``,
+  optional ``counts``), at most ``MAX_FAULT_RECORD`` bytes. It is not answered.
 - ``RESPONSE`` (`PlantSample`): plant time, total steps, per wheel the rotation angle,
   angular velocity, steering angle, motor current and a current-limited flag; the body's
   specific force and angular rate in body axes; pitch and roll; the true travel velocity
@@ -34,6 +41,7 @@ This module is all the boards import of the plant: they start it as a child proc
 
 from __future__ import annotations
 
+import json
 import math
 import struct
 from collections.abc import Sequence
@@ -44,6 +52,13 @@ REQUEST = struct.Struct("<BH4d")
 SEGMENT = struct.Struct("<I4d")
 OP_STEP = 1
 OP_QUIT = 2
+OP_FAULT = 3
+FAULT_SCHEDULED, FAULT_START, FAULT_END = 2.0, 1.0, 0.0
+FAULT_ACTIONS = {FAULT_SCHEDULED: "scheduled", FAULT_START: "start", FAULT_END: "end"}
+MAX_FAULT_RECORD = 4096
+# Motor modes of OP_FAULT (`rover_hil.plant.step`'s ``motor_faults``).
+MOTOR_OK, MOTOR_OPEN_CIRCUIT, MOTOR_STALLED = 0.0, 1.0, 2.0
+MOTOR_MODES = (MOTOR_OK, MOTOR_OPEN_CIRCUIT, MOTOR_STALLED)
 MAX_SEGMENTS = 4096
 MAX_STEPS_PER_REQUEST = 600_000  # ten minutes of 1 kHz steps: a catch-up, not a runaway
 
@@ -87,6 +102,32 @@ def pack_step(segments: Sequence[Segment], steering_rad: Sequence[float]) -> byt
     return b"".join(parts)
 
 
+def pack_fault(action: float, record: dict, wheel_mask: int = 0, mode: float = 0.0,
+               torque_share: float = 1.0) -> bytes:
+    """One OP_FAULT request: a fault's ``record`` (kind, layer, spec, counts) and, for a
+    fault of the motors' physics, what to set on the wheels of ``wheel_mask``."""
+    text = json.dumps(record, separators=(",", ":")).encode()
+    if len(text) > MAX_FAULT_RECORD:
+        raise ValueError(f"fault record of {len(text)} bytes, more than {MAX_FAULT_RECORD}")
+    return REQUEST.pack(OP_FAULT, len(text), action, float(wheel_mask), mode, torque_share) + text
+
+
+def unpack_fault(fields, text: bytes) -> tuple[str, dict, int, float, float]:
+    """(action name, record, wheel mask, mode, torque share) of an OP_FAULT request;
+    `PlantProtocolError` for one no board sends."""
+    action, mask, mode, share = fields
+    if (action not in FAULT_ACTIONS or mask not in range(16) or mode not in MOTOR_MODES
+            or not 0.0 <= share <= 1.0):
+        raise PlantProtocolError(f"fault request {tuple(fields)} out of range")
+    try:
+        record = json.loads(text.decode())
+    except (UnicodeDecodeError, json.JSONDecodeError):
+        raise PlantProtocolError("fault record is not UTF-8 JSON") from None
+    if not isinstance(record, dict):
+        raise PlantProtocolError("fault record is not a JSON object")
+    return FAULT_ACTIONS[action], record, int(mask), mode, share
+
+
 def pack_quit() -> bytes:
     return REQUEST.pack(OP_QUIT, 0, 0.0, 0.0, 0.0, 0.0)
 
@@ -128,6 +169,9 @@ def requests(segments: Sequence[Segment]) -> list[list[Segment]]:
     return out
 
 
-__all__ = ["HELLO", "MAGIC", "MAX_SEGMENTS", "MAX_STEPS_PER_REQUEST", "OP_QUIT", "OP_STEP",
-           "REQUEST", "RESPONSE", "RESPONSE_SIZE", "SEGMENT", "PlantProtocolError",
-           "PlantSample", "Segment", "check_step", "pack_quit", "pack_step", "requests"]
+__all__ = ["FAULT_END", "FAULT_SCHEDULED", "FAULT_START", "HELLO", "MAGIC", "MAX_FAULT_RECORD",
+           "MAX_SEGMENTS", "MAX_STEPS_PER_REQUEST", "MOTOR_MODES", "MOTOR_OK", "MOTOR_OPEN_CIRCUIT",
+           "MOTOR_STALLED", "OP_FAULT", "OP_QUIT", "OP_STEP", "REQUEST",
+           "RESPONSE", "RESPONSE_SIZE", "SEGMENT", "PlantProtocolError", "PlantSample",
+           "Segment", "check_step", "pack_fault", "pack_quit", "pack_step", "requests",
+           "unpack_fault"]

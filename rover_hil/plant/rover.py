@@ -38,6 +38,7 @@ from .step import (
     S_V,
     S_X,
     TRUTH_INDEX,
+    healthy_motors,
     rover_run,
     rover_step,
 )
@@ -160,6 +161,7 @@ class Rover:
             soil.n, self._codes[3], GL_STATIC_NODES, GL_STATIC_WEIGHTS))
         self._duty = np.zeros(4)
         self._steer = np.zeros(4)
+        self.motor_faults = healthy_motors()  # injected actuator faults (`step`'s layout)
         self.reset()
         # Compile the stepping loop now (0 steps: no state changes), not on the first
         # advance: the plant process says it is ready once its physics is compiled, and a
@@ -188,7 +190,7 @@ class Rover:
         self._set_inputs(duty, steering_rad)
         rover_step(self.state, self._duty, self._steer, self.dt_s if dt_s is None else dt_s,
                     self._p, *self._terrain, self._codes, GL_NODES, GL_WEIGHTS,
-                    GL_STATIC_NODES, GL_STATIC_WEIGHTS, self._table, self._out)
+                    GL_STATIC_NODES, GL_STATIC_WEIGHTS, self._table, self._out, self.motor_faults)
 
     def run(self, duty, duration_s: float, steering_rad=None) -> None:
         """Hold the duties for ``duration_s``: one compiled loop, no per-step Python."""
@@ -199,7 +201,13 @@ class Rover:
         self._set_inputs(duty, steering_rad)
         rover_run(n_steps, self.state, self._duty, self._steer, self.dt_s, self._p,
                    *self._terrain, self._codes, GL_NODES, GL_WEIGHTS, GL_STATIC_NODES,
-                   GL_STATIC_WEIGHTS, self._table, self._out)
+                   GL_STATIC_WEIGHTS, self._table, self._out, self.motor_faults)
+
+    def set_motor_fault(self, wheel: int, mode: float, torque_share: float = 1.0) -> None:
+        """An actuator fault of wheel ``wheel`` from the next step on (`rover_hil.plant.step`'s
+        modes; ``MOTOR_OK`` with share 1 heals it)."""
+        self.motor_faults[wheel] = torque_share
+        self.motor_faults[4 + wheel] = mode
 
     @property
     def time_s(self) -> float:

@@ -15,6 +15,8 @@ import numpy as np
 from .channel import (
     HELLO,
     MAGIC,
+    MAX_FAULT_RECORD,
+    OP_FAULT,
     OP_QUIT,
     OP_STEP,
     REQUEST,
@@ -25,6 +27,7 @@ from .channel import (
     check_step,
     pack_step,
     requests,
+    unpack_fault,
 )
 from .sensing import body_rates, specific_force
 from .truth import TruthLog
@@ -84,6 +87,15 @@ class PlantServer:
             *specific_force(sensed.accel_m_s2, sensed.pitch_rad, sensed.roll_rad), *self._rates,
             sensed.pitch_rad, sensed.roll_rad, sensed.velocity_m_s)
 
+    def fault(self, fields, text: bytes) -> None:
+        """An OP_FAULT: set the motors' physics faults it carries, log the event."""
+        event, record, mask, mode, share = unpack_fault(fields, text)
+        for wheel in range(4):
+            if mask >> wheel & 1:
+                self.rover.set_motor_fault(wheel, mode, share)
+        if self.truth is not None:
+            self.truth.fault_event(self.rover.time_s, self.steps, event, record)
+
     def log_last_request(self) -> None:
         """Write the truth row of the last request, if it advanced the plant."""
         if self.truth is not None and self._log_pending:
@@ -110,10 +122,21 @@ class _Requests:
         return True
 
     def next(self):
-        """(op, segments, steering), or None at a clean end of file."""
+        """(op, segments, steering), or None at a clean end of file; for OP_FAULT, (op,
+        the record's bytes, the header's four values)."""
         if not self._need(REQUEST.size):
             return None
         op, count, *steering = REQUEST.unpack_from(self.buffer)
+        if op == OP_FAULT:
+            if count > MAX_FAULT_RECORD:
+                raise PlantProtocolError(f"fault record of {count} bytes, more than "
+                                         f"{MAX_FAULT_RECORD}")
+            size = REQUEST.size + count
+            if not self._need(size):
+                raise PlantProtocolError("channel closed inside a request")
+            text = bytes(self.buffer[REQUEST.size:size])
+            del self.buffer[:size]
+            return op, text, steering
         size = REQUEST.size + count * SEGMENT.size
         if op == OP_STEP and not self._need(size):
             raise PlantProtocolError("channel closed inside a request")
@@ -143,6 +166,9 @@ def serve(server: PlantServer, in_fd: int, out_fd: int) -> None:
         op, segments, steering = request
         if op == OP_QUIT:
             return
+        if op == OP_FAULT:
+            server.fault(steering, segments)
+            continue
         if op != OP_STEP:
             raise PlantProtocolError(f"unknown request op {op}")
         _write_all(out_fd, server.step(segments, steering))
@@ -173,6 +199,13 @@ class InProcessPlant:
             self.requests += 1
             self.steps += sum(n for n, _ in request)
         return self.sample
+
+    def fault(self, request: bytes) -> None:
+        """An OP_FAULT request (`rover_hil.plant.channel.pack_fault`), through its bytes."""
+        incoming = _Requests(-1)
+        incoming.buffer += request
+        _, text, fields = incoming.next()
+        self.server.fault(fields, text)
 
     def close(self) -> None:
         """Nothing to stop; the truth stream, if any, belongs to the caller."""

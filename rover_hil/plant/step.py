@@ -24,7 +24,12 @@ feels no force, one on a slope is held by the soil up to what it can bear — wi
 force flipping sign from step to step.
 
 The state, parameter and output vectors are flat float arrays with the layouts below;
-`rover_hil.plant.rover.Rover` owns them.
+`rover_hil.plant.rover.Rover` owns them. ``motor_faults`` holds the injected actuator
+faults of the motors' physics (`rover_hil.fault_catalog`), per wheel: the share of the
+motor's torque that reaches the wheel (``torque_loss``: 1 − fraction; 1 is healthy, and
+then the step's arithmetic is the same to the bit) and a mode, ``MOTOR_OK``,
+``MOTOR_OPEN_CIRCUIT`` (no current, no torque, no back-EMF braking) or ``MOTOR_STALLED``
+(the gear train jammed: the wheel is held at rest and the motor draws its stall current).
 """
 
 from __future__ import annotations
@@ -38,6 +43,7 @@ from rover_hil.units import GRAVITY_M_S2
 from rover_hil.wheel.kernel import table_contact_angle, wheel_point
 from rover_hil.wheel.slip import STANDSTILL_SPEED_M_S
 
+from .channel import MOTOR_OPEN_CIRCUIT, MOTOR_STALLED
 from .suspension import bogie_loads, rigid_loads
 
 # Packed parameter vector for the compiled step.
@@ -70,6 +76,16 @@ TRUTH_VECTOR = (
                                 "soil_torque_Nm", "motor_torque_Nm", "current_A",
                                 "sinkage_static_m", "sinkage_kinetic_m", "steering_rad")),
 )
+# Actuator faults, `motor_faults` layout: torque share[4], then mode[4] (the channel's).
+MOTOR_FAULTS_SIZE = 8
+
+
+def healthy_motors() -> np.ndarray:
+    motor_faults = np.zeros(MOTOR_FAULTS_SIZE)
+    motor_faults[:4] = 1.0
+    return motor_faults
+
+
 TRUTH_INDEX = np.array([
     S_T, S_X, S_V, S_SIZE, S_SIZE + 1, S_SIZE + 2,
     *range(S_OMEGA, S_OMEGA + 4),
@@ -80,7 +96,7 @@ TRUTH_INDEX = np.array([
 
 @njit(cache=True)
 def rover_step(state, duty, steer_cmd, dt, p, tx, tzl, tzr, codes, nodes, weights,
-                snodes, sweights, table, out):
+                snodes, sweights, table, out, motor_faults):
     (mass, wheelbase, track, cg_height, rigid, steer_tau, r, b, r_shear, cohesion, phi, k,
      kc, kphi, n, c1, c2, c3, sink_tau, volts_supply, resistance, kt, ke, gear, eta, i_max,
      t_coulomb, w_coulomb, visc, inertia, shear_gain, bulldozing, n1) = (
@@ -124,6 +140,9 @@ def rover_step(state, duty, steer_cmd, dt, p, tx, tzl, tzr, codes, nodes, weight
     traction = 0.0
     traction_by_v = 0.0
     for i in range(4):
+        mode = motor_faults[4 + i]
+        if mode == MOTOR_STALLED:
+            state[S_OMEGA + i] = 0.0
         omega = state[S_OMEGA + i]
         rw = r * omega
         dp = 0.0
@@ -180,13 +199,18 @@ def rover_step(state, duty, steer_cmd, dt, p, tx, tzl, tzr, codes, nodes, weight
         limited = abs(current) > i_max
         if limited:
             current = math.copysign(i_max, current)
-        drive = torque_per_amp * current
+        if mode == MOTOR_OPEN_CIRCUIT:
+            current = 0.0
+            limited = True  # no back-EMF braking either
+        share = motor_faults[i]  # of the motor's torque, at the wheel
+        drive = share * torque_per_amp * current
         friction = t_coulomb * math.tanh(omega / w_coulomb)
-        motor_damping = 0.0 if limited else damping
+        motor_damping = 0.0 if limited else share * damping
         wheel_rhs[i] = drive - friction - soil_torque - visc * omega
-        # dt = 0 places the rover (loads and outputs only): nothing moves.
-        wheel_diag[i] = (inertia / dt if dt > 0.0 else math.inf) + motor_damping + visc + \
-            max(tq_w, 0.0)
+        # dt = 0 places the rover (loads and outputs only): nothing moves. A stalled wheel's
+        # infinite inertia holds it at rest, and takes it out of the body's equation.
+        wheel_diag[i] = (inertia / dt if dt > 0.0 and mode != MOTOR_STALLED else math.inf) + \
+            motor_damping + visc + max(tq_w, 0.0)
         wheel_by_v[i] = tq_v
         body_by_wheel[i] = -dp_w
         traction += dp
@@ -229,7 +253,7 @@ def rover_step(state, duty, steer_cmd, dt, p, tx, tzl, tzr, codes, nodes, weight
 
 @njit(cache=True)
 def rover_run(n_steps, state, duty, steer_cmd, dt, p, tx, tzl, tzr, codes, nodes, weights,
-               snodes, sweights, table, out):
+               snodes, sweights, table, out, motor_faults):
     for _ in range(n_steps):
         rover_step(state, duty, steer_cmd, dt, p, tx, tzl, tzr, codes, nodes, weights,
-                    snodes, sweights, table, out)
+                    snodes, sweights, table, out, motor_faults)

@@ -16,6 +16,11 @@ examples of the format; a user passes a path to their own. A scenario file::
     target_omega_rad_s = 2.5
     [slip]                       # SlipController keyword arguments
     target_slip = 0.3
+    [[faults]]                   # optional, repeatable: a fault the boards inject
+    kind = "encoder_stuck"       # rover-hil faults lists the kinds and their parameters
+    wheel = "fl"
+    start_s = 4.0                # board time; optional, default 0
+    duration_s = 2.0             # optional, default to the end of the run
 """
 
 from __future__ import annotations
@@ -26,6 +31,7 @@ from dataclasses import dataclass, field, replace
 from importlib import resources
 from pathlib import Path
 
+from rover_hil.fault_catalog import FaultError, fault_from_table
 from rover_hil.plant import terrain as terrains
 
 if sys.version_info >= (3, 11):
@@ -50,6 +56,7 @@ class Scenario:
     source: str = ""
     # How another process names this scenario: the built-in name or an absolute path.
     source_arg: str = ""
+    faults: tuple = ()  # rover_hil.fault_catalog.FaultSpec, from [[faults]]
 
 
 def builtin_names() -> list[str]:
@@ -80,7 +87,7 @@ def scenario_from_toml(text: str, where: str) -> Scenario:
     except tomllib.TOMLDecodeError as exc:
         raise ScenarioError(f"{where}: not valid TOML ({exc})") from None
     unknown = sorted(set(data) - {"name", "description", "duration_s", "seed", "terrain",
-                                  "speed", "slip"})
+                                  "speed", "slip", "faults"})
     if unknown:
         raise ScenarioError(f"{where}: unknown key(s) {', '.join(unknown)}")
     duration = data.get("duration_s", 12.0)
@@ -100,6 +107,7 @@ def scenario_from_toml(text: str, where: str) -> Scenario:
         speed=dict(data.get("speed", {})),
         slip=dict(data.get("slip", {})),
         source=where,
+        faults=_faults(data.get("faults", []), where),
     )
 
 
@@ -117,6 +125,17 @@ def resolve_terrain(text: str) -> dict:
         raise terrains.TerrainError(
             f"{terrain_error}, or a scenario ({', '.join(builtin_names())} or a .toml file)"
         ) from None
+
+
+def _faults(tables, where: str) -> tuple:
+    """The ``[[faults]]`` entries, each checked (`rover_hil.fault_catalog.fault_from_table`)."""
+    if not isinstance(tables, list):
+        raise ScenarioError(f"{where}: faults must be an array of tables ([[faults]])")
+    try:
+        return tuple(fault_from_table(table, f"{where}: [[faults]] entry {index + 1}")
+                     for index, table in enumerate(tables))
+    except FaultError as exc:
+        raise ScenarioError(str(exc)) from None
 
 
 def _checked_terrain(spec, where: str) -> dict:

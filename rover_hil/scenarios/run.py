@@ -54,7 +54,7 @@ def start_emulator(out_dir: Path, *, terrain: str, seed: int, pace: bool = False
     where = ["--pty"] if link == "serial" else ["--link", "can"]
     command = [sys.executable, "-m", "rover_hil", "emulate", *where,
                "--pace" if pace else "--no-pace", "--lockstep" if lockstep else "--realtime",
-               "--terrain", terrain, "--seed", str(seed), "--truth-log", str(out_dir / "truth.csv"),
+               "--scenario", terrain, "--seed", str(seed), "--truth-log", str(out_dir / "truth.csv"),
                "--ready-file", str(ready), "--stats-file", str(out_dir / "board-stats.json"), *extra]
     with open(out_dir / "emulator.log", "w") as console:
         process = subprocess.Popen(command, stdout=console, stderr=subprocess.STDOUT,
