@@ -39,10 +39,10 @@ from rover_hil.scenarios.run import process_gone
 RUN_S = 3.0
 FAULT_AT_S = 1.0
 FAULT_FOR_S = 1.0
-# A station that notices trouble quickly: it resends after 0.15 s, the boards' watchdog
-# (0.5 s) outlasts one resend, and it gives up after 2 s of silence. Every cut in the
-# matrix (1 s) outlasts the watchdog by 0.5 s, and the station outlasts the cut by 1 s.
-STATION = StationConfig(watchdog_timeout_s=0.5, reply_timeout_s=0.15, give_up_s=2.0)
+# A station that notices trouble quickly: it resends after 0.25 s, the boards' watchdog
+# (0.6 s) outlasts two resends, and it gives up after 2.5 s of silence. Every cut in the
+# matrix (1 s) outlasts the watchdog by 0.4 s, and the station outlasts the cut by 1.5 s.
+STATION = StationConfig(watchdog_timeout_s=0.6, reply_timeout_s=0.25, give_up_s=2.5)
 START_TIMEOUT_S = 240.0
 
 # The parameters each kind runs with in the matrix (its window is added).
@@ -126,13 +126,13 @@ class Outcome:
         }
 
 
-def _start(folder: Path, spec: str, link: str, seed: int):
+def _start(folder: Path, specs: list[str], link: str, seed: int):
     ready = folder / "ready.json"
     where = ["--pty"] if link == "serial" else ["--link", "can"]
     command = [sys.executable, "-m", "rover_hil", "emulate", *where, "--lockstep", "--no-pace",
                "--scenario", "fig12", "--seed", str(seed), "--truth-log", str(folder / "truth.csv"),
                "--ready-file", str(ready), "--stats-file", str(folder / "stats.json"),
-               "--fault", spec]
+               *[arg for spec in specs for arg in ("--fault", spec)]]
     with open(folder / "emulator.log", "w") as console:
         process = subprocess.Popen(command, stdout=console, stderr=subprocess.STDOUT,
                                    stdin=subprocess.DEVNULL)
@@ -152,20 +152,23 @@ def _read_csv(path: Path) -> list[dict]:
         return list(csv.DictReader(stream))
 
 
-def run_case(kind: str, link: str, folder: Path, seed: int = 1, spec: str | None = None) -> Outcome:
-    """One case of the matrix in ``folder``; the emulator is stopped and reaped after."""
-    spec = spec or spec_text(kind)
-    parse_fault(spec)  # a bad matrix entry fails here, not in the emulator
+def run_case(kind: str, link: str, folder: Path, seed: int = 1,
+             specs: tuple[str, ...] | None = None, station: StationConfig = STATION) -> Outcome:
+    """One case of the matrix in ``folder`` (or the faults ``specs`` together); the
+    emulator is stopped and reaped after."""
+    specs = specs or (spec_text(kind),)
+    for spec in specs:
+        parse_fault(spec)  # a bad matrix entry fails here, not in the emulator
     folder.mkdir(parents=True, exist_ok=True)
     scenario = load_scenario("fig12")
-    process, info = _start(folder, spec, link, seed)
+    process, info = _start(folder, list(specs), link, seed)
     try:
         controller = SlipController(**scenario.slip)
         opened = link_from_ready(info).open()
         stopped_by = None
         with open(folder / "link.csv", "w", newline="") as log:
             recorder = Recorder(log, diagnostic_names=diagnostic_names(controller))
-            station = Station(opened, controller, recorder, STATION)
+            station = Station(opened, controller, recorder, station)
             try:
                 station.connect()
                 stopped_by = station.run(RUN_S)["stopped_by"]
@@ -188,7 +191,7 @@ def run_case(kind: str, link: str, folder: Path, seed: int = 1, spec: str | None
     for pid in orphans:
         os.kill(pid, signal.SIGKILL)
     truth_path = folder / "truth.csv"
-    return Outcome(kind, link, spec, stopped_by, summary, _read_csv(folder / "link.csv"),
+    return Outcome(kind, link, " ".join(specs), stopped_by, summary, _read_csv(folder / "link.csv"),
                    json.loads((folder / "stats.json").read_text()), _read_csv(truth_path),
                    _read_csv(fault_log_path(truth_path)), process.returncode, orphans)
 
