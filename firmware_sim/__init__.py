@@ -9,4 +9,5 @@ per control period over `rover_hil.plant.channel`. ``rover-hil emulate`` starts 
   clamp and slew, the watchdog; `sensors`: the sensor models; `config`: what the boards are.
 - `emulator`: the boards' process and its loop; `plant_link`: the channel to the plant.
 - `slcan`: an emulated USB–CAN adapter speaking SLCAN on a pty.
+- `faults`: the schedule of injected faults (``emulate --fault``), in board time.
 """

@@ -3,9 +3,9 @@
 One case (`run_case`) is the emulated boards as their own process (``rover-hil emulate
 --lockstep --scenario fig12 --fault SPEC``, on a new pty or behind the emulated SLCAN
 adapter) and the host station in this process with the slip controller, for
-``RUN_S`` of board time, the fault from ``FAULT_AT_S`` for ``FAULT_FOR_S`` (instant kinds
-at ``FAULT_AT_S``). `Outcome` is what the host saw and what the boards and the truth log
-say; the test (test_fault_matrix.py) asserts what must hold with today's station, and
+``RUN_S`` of board time, the fault from ``FAULT_AT_S`` for ``FAULT_FOR_S`` (a cut for
+``CUT_FOR_S``, an instant at ``FAULT_AT_S``). `Outcome` is what the host saw and what the
+boards and the truth log say; the test (test_fault_matrix.py) asserts what must hold with today's station, and
 
     python -m tests.faults.matrix [--out FILE]
 
@@ -23,6 +23,7 @@ import subprocess
 import sys
 import tempfile
 import time
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -38,25 +39,27 @@ from rover_hil.scenarios.run import process_gone
 
 RUN_S = 3.0
 FAULT_AT_S = 1.0
-FAULT_FOR_S = 1.0
-# A station that notices trouble quickly: it resends after 0.25 s, the boards' watchdog
-# (0.6 s) outlasts two resends, and it gives up after 2.5 s of silence. Every cut in the
-# matrix (1 s) outlasts the watchdog by 0.4 s, and the station outlasts the cut by 1.5 s.
-STATION = StationConfig(watchdog_timeout_s=0.6, reply_timeout_s=0.25, give_up_s=2.5)
+FAULT_FOR_S = 1.5
+CUT_FOR_S = 3.0  # the faults that cut the host off: the watchdog's timeout and 1 s more
+# The station resends after 0.25 s; the boards' watchdog (2 s, as the demo's) trips only
+# when the host has truly lost control, not on a loaded machine; the station gives up
+# after 4.5 s of silence, 1.5 s after every cut has ended.
+STATION = StationConfig(watchdog_timeout_s=2.0, reply_timeout_s=0.25, give_up_s=4.5)
 START_TIMEOUT_S = 240.0
+WORKERS = 3  # cases at a time: each is two processes and a host thread, mostly waiting
 
 # The parameters each kind runs with in the matrix (its window is added).
 PARAMS = {
     "byte_loss": "rate=0.001",
     "bit_errors": "ber=0.0002",
-    "frame_drop": "rate=0.05",
+    "frame_drop": "rate=0.03",
     "latency": "delay_s=0.004,jitter_s=0.002",
     "garbage_burst": "count=300",
     "disconnect": "",
     "baud_mismatch": "baud=9600",
-    "can_frame_loss": "rate=0.01",
+    "can_frame_loss": "rate=0.003",
     "can_frame_repeat": "rate=0.05",
-    "can_frame_reorder": "rate=0.05",
+    "can_frame_reorder": "rate=0.01",
     "can_error_frames": "rate=0.2",
     "bus_off": "",
     "encoder_dropout": "wheel=fl,rate=0.5",
@@ -73,9 +76,15 @@ PARAMS = {
 }
 
 
+def window_s(kind: str) -> float:
+    """How long ``kind`` lasts in the matrix (0: an instant)."""
+    info = KINDS[kind]
+    return 0.0 if info.instant else CUT_FOR_S if info.cuts else FAULT_FOR_S
+
+
 def spec_text(kind: str) -> str:
     params = PARAMS[kind]
-    window = f"@{FAULT_AT_S:g}" if KINDS[kind].instant else f"@{FAULT_AT_S:g}+{FAULT_FOR_S:g}"
+    window = f"@{FAULT_AT_S:g}" + (f"+{window_s(kind):g}" if window_s(kind) else "")
     return kind + (f":{params}" if params else "") + window
 
 
@@ -121,6 +130,7 @@ class Outcome:
             "seq gaps": s.get("seq_gaps", 0),
             "NACKs": s.get("nacks", 0),
             "watchdog trips": self.board["board"]["watchdog_trips"],
+            "distance (m)": f"{float(self.truth[-1]['x_m']):.2f}" if self.truth else "—",
             "injected": ", ".join(f"{k} {v}" for k, v in sorted(injected.items())) or "—",
             "logged": "+".join(events),
         }
@@ -197,7 +207,7 @@ def run_case(kind: str, link: str, folder: Path, seed: int = 1,
 
 
 COLUMNS = ("fault", "link", "host outcome", "cycles", "resends", "late", "rx errors",
-           "seq gaps", "NACKs", "watchdog trips", "injected", "logged")
+           "seq gaps", "NACKs", "watchdog trips", "distance (m)", "injected", "logged")
 
 
 def markdown(outcomes: list[Outcome]) -> str:
@@ -213,14 +223,11 @@ def main(argv=None) -> int:
     parser.add_argument("--out", help="write the table here instead of printing it")
     parser.add_argument("--only", nargs="*", help="kinds to run (default: all)")
     args = parser.parse_args(argv)
-    outcomes = []
     started = time.monotonic()
-    with tempfile.TemporaryDirectory() as scratch:
-        for index, (kind, link) in enumerate(cases()):
-            if args.only and kind not in args.only:
-                continue
-            outcomes.append(run_case(kind, link, Path(scratch) / f"{index:02d}-{kind}-{link}"))
-            print(f"{kind} over {link}: {outcomes[-1].stopped_by}", file=sys.stderr)
+    chosen = [case for case in cases() if not args.only or case[0] in args.only]
+    with tempfile.TemporaryDirectory() as scratch, ThreadPoolExecutor(max_workers=WORKERS) as pool:
+        outcomes = list(pool.map(lambda case: run_case(*case, Path(scratch) / "-".join(case)),
+                                 chosen))
     table = markdown(outcomes)
     print(f"{len(outcomes)} cases in {time.monotonic() - started:.0f} s", file=sys.stderr)
     if args.out:

@@ -12,6 +12,7 @@ from rover_hil.host.station import StationConfig
 
 from .matrix import run_case
 
+pytestmark = pytest.mark.slow  # four lockstep runs: about a minute
 PATIENT = StationConfig(watchdog_timeout_s=2.0, reply_timeout_s=0.6, give_up_s=5.0)
 # Faults of every layer but the cuts (which follow the wall clock while they last).
 SERIAL = ("byte_loss:rate=0.0005,to=host@0.5+1", "bit_errors:ber=0.0002,to=boards@0.8+0.4",

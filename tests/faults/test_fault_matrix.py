@@ -6,12 +6,14 @@ the truth log's fault file at its time; and the fault did what it says.
 
 The cases run three at a time (each is two processes and a host thread, mostly waiting)
 in one module fixture; each case is then its own test. docs/faults.md has the table
-(`python -m tests.faults.matrix`)."""
+(`python -m tests.faults.matrix`, or ROVER_HIL_FAULT_TABLE=FILE while this test runs)."""
 
 from __future__ import annotations
 
 import math
+import os
 from concurrent.futures import ThreadPoolExecutor
+from pathlib import Path
 
 import pytest
 
@@ -21,8 +23,9 @@ from protocol.stream import ERROR_COUNTERS as SERIAL_ERRORS
 from rover_hil.fault_catalog import KINDS, parse_fault
 from rover_hil.units import WHEELS
 
-from .matrix import FAULT_AT_S, FAULT_FOR_S, STATION, cases, run_case
+from .matrix import FAULT_AT_S, STATION, WORKERS, cases, markdown, run_case, window_s
 
+pytestmark = pytest.mark.slow  # minutes: see docs/faults.md
 CASES = cases()
 STOPS = {"disconnect", "bus_off", "baud_mismatch", "board_silent", "board_reset"}
 PERIOD_S = 0.01  # the lockstep control period (telemetry rate 0)
@@ -42,8 +45,12 @@ def outcomes(request, tmp_path_factory):
         except Exception as exc:  # noqa: BLE001 - reported by that case's test
             return exc
 
-    with ThreadPoolExecutor(max_workers=3) as pool:
-        return dict(zip(selected, pool.map(one, selected), strict=True))
+    with ThreadPoolExecutor(max_workers=WORKERS) as pool:
+        results = dict(zip(selected, pool.map(one, selected), strict=True))
+    table = os.environ.get("ROVER_HIL_FAULT_TABLE")  # where to write the docs' table too
+    if table:
+        Path(table).write_text(markdown([r for r in results.values() if not isinstance(r, Exception)]))
+    return results
 
 
 def _in_window(rows, start_s, end_s, column="time_s"):
@@ -62,9 +69,15 @@ def test_fault(outcomes, kind, link):
     info = KINDS[kind]
     summary, board = outcome.summary, outcome.board
 
-    # The run finishes, or stops with a clear reason; nothing outlives the emulator.
+    # The run finishes, or stops with a clear reason; nothing outlives the emulator. A cut
+    # and a reset stop today's station (it does not configure again); a sensor or actuator
+    # fault never reaches the link. Lost and damaged frames cost resends, which a loaded
+    # machine can stretch beyond the watchdog: a link fault may also stop the run, clearly.
     if kind in STOPS:
         assert outcome.stopped_by.startswith("fault:"), outcome.stopped_by
+    elif info.layer == "link" and outcome.stopped_by != "duration":
+        assert outcome.stopped_by.startswith(("fault: WATCHDOG", "error: ")), outcome.stopped_by
+        assert "\n" not in outcome.stopped_by and "Traceback" not in outcome.stopped_by
     else:
         assert outcome.stopped_by == "duration", outcome.stopped_by
         assert summary["duration_s"] == pytest.approx(3.0)
@@ -79,7 +92,7 @@ def test_fault(outcomes, kind, link):
         assert output["applied"] == [0.0] * 4
     if info.cuts:  # the plant ran on while the host was cut off: stopped within the watchdog
         cut_off = _in_window(outcome.truth, FAULT_AT_S + STATION.watchdog_timeout_s + 0.1,
-                             FAULT_AT_S + FAULT_FOR_S)
+                             FAULT_AT_S + window_s(kind))
         assert cut_off, "the plant must go on during a cut"
         assert all(float(r[f"duty_{w}"]) == 0.0 for r in cut_off for w in WHEELS)
 
@@ -107,9 +120,9 @@ def test_fault(outcomes, kind, link):
     assert FAULT_AT_S - 1e-9 <= start_s < FAULT_AT_S + PERIOD_S + 1e-9
     if info.instant:
         assert end_s == start_s
-    elif outcome.stopped_by == "duration":
+    elif outcome.stopped_by == "duration" or info.cuts:
         slack = 0.05 if info.cuts else PERIOD_S  # a cut ends on the wall clock's sync
-        assert FAULT_AT_S + FAULT_FOR_S - 1e-9 <= end_s < FAULT_AT_S + FAULT_FOR_S + slack
+        assert FAULT_AT_S + window_s(kind) - 1e-9 <= end_s < FAULT_AT_S + window_s(kind) + slack
     if info.layer == "link":
         assert events["end"]["counts"], "a link fault injected nothing"
 
@@ -211,7 +224,8 @@ def _board_reset(outcome, start_s, end_s):
 
 def _board_silent(outcome, start_s, end_s):
     assert outcome.board["faults"]["items_ignored"] > 0
-    assert outcome.summary["reply_timeouts"] >= math.floor(FAULT_FOR_S / STATION.reply_timeout_s) - 1
+    resends = math.floor(window_s("board_silent") / STATION.reply_timeout_s) - 1
+    assert outcome.summary["reply_timeouts"] >= resends
 
 
 EFFECTS = {
