@@ -40,11 +40,12 @@ from rover_hil.scenarios.run import process_gone
 RUN_S = 3.0
 FAULT_AT_S = 1.0
 FAULT_FOR_S = 1.5
-CUT_FOR_S = 3.0  # the faults that cut the host off: the watchdog's timeout and 1 s more
+CUT_FOR_S = 2.5  # the faults that cut the host off: the watchdog's timeout and 0.5 s more
 # The station resends after 0.25 s; the boards' watchdog (2 s, as the demo's) trips only
 # when the host has truly lost control, not on a loaded machine; the station gives up
-# after 4.5 s of silence, 1.5 s after every cut has ended.
-STATION = StationConfig(watchdog_timeout_s=2.0, reply_timeout_s=0.25, give_up_s=4.5)
+# after 6 s of silence, long after every cut has ended (while the boards follow the wall
+# clock, a starved plant can lag it: a cut of board time may last longer on the wall).
+STATION = StationConfig(watchdog_timeout_s=2.0, reply_timeout_s=0.25, give_up_s=6.0)
 START_TIMEOUT_S = 240.0
 WORKERS = 3  # cases at a time: each is two processes and a host thread, mostly waiting
 

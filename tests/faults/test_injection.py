@@ -267,3 +267,23 @@ def test_a_plant_in_memory_keeps_its_events(tmp_path):
     events = board.plant.server.truth.events
     assert [e["event"] for e in events] == ["scheduled", "start"]
     assert float(events[1]["time_s"]) == pytest.approx(0.02)
+
+
+def test_in_real_time_a_fault_starts_and_ends_on_the_boards_clock():
+    faults = BoardFaults([parse_fault("encoder_stuck:wheel=fl@0.2+0.2")], seed=0)
+    wire, board = boards_on_a_cable(BoardConfig(time_mode="realtime", telemetry_rate_hz=50.0),
+                                    flat_plant(), faults=faults)
+    _exchange(wire, board, "SET_DUTY", _duty(1), 0, now=0.0)
+    telemetry = []
+    for now in np.arange(0.0, 0.6, 0.005):
+        board.poll(float(now))
+        if float(now) < 0.55:  # keep the watchdog fed
+            wire.write(encode_message("SET_DUTY", _duty(2), 1).raw)
+            for _, item in board.link.poll(0.0):
+                board.receive(item, float(now))
+        telemetry += [f.fields for f in FrameDecoder().feed(wire.read(1 << 20, 0.0))
+                      if f.msg_type == "TELEMETRY"]
+    by_time = [(t["time_s"], t["encoder_count_fl"]) for t in telemetry]
+    stuck = {c for t, c in by_time if 0.23 < t < 0.39}
+    assert len(stuck) == 1
+    assert len({c for t, c in by_time if 0.42 < t}) > 3
