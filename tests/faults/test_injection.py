@@ -286,4 +286,4 @@ def test_in_real_time_a_fault_starts_and_ends_on_the_boards_clock():
     by_time = [(t["time_s"], t["encoder_count_fl"]) for t in telemetry]
     stuck = {c for t, c in by_time if 0.23 < t < 0.39}
     assert len(stuck) == 1
-    assert len({c for t, c in by_time if 0.42 < t}) > 3
+    assert len({c for t, c in by_time if t > 0.42}) > 3
