@@ -12,16 +12,28 @@ import contextlib
 import errno
 import os
 import select
+import time
 
 import serial
 
 from .base import LinkError, LinkTimeout, Port
 
 DEFAULT_WRITE_TIMEOUT_S = 2.0
+# Handlers without a descriptor to wait on wait through pyserial's read timeout. It is set
+# once, at open: pyserial reconfigures the port on every timeout change, and over RFC 2217
+# that is a round trip to the server and a 50 ms sleep. A read waits in slices of this.
+WAIT_SLICE_S = 0.02
+# pyserial's RFC 2217 client refuses a write timeout (NotImplementedError); its writes
+# are bounded by its socket's timeout instead.
+_NO_WRITE_TIMEOUT = ("rfc2217://",)
 
 
 def is_url(port: str) -> bool:
     return "://" in port
+
+
+def _write_timeout_for(port: str, write_timeout_s: float | None) -> float | None:
+    return None if port.lower().startswith(_NO_WRITE_TIMEOUT) else write_timeout_s
 
 
 def _open_error(port: str, exc: Exception) -> LinkError:
@@ -57,8 +69,9 @@ class SerialPort(Port):
             exclusive = not is_url(port)
         kwargs = {"exclusive": True} if exclusive else {}
         try:
-            self._port = serial.serial_for_url(port, baudrate=baudrate, timeout=0,
-                                               write_timeout=write_timeout_s, **kwargs)
+            self._port = serial.serial_for_url(
+                port, baudrate=baudrate, timeout=0,
+                write_timeout=_write_timeout_for(port, write_timeout_s), **kwargs)
         except ValueError as exc:  # bad baud rate or unknown URL scheme
             text = str(exc)
             if "baud" in text.lower():
@@ -66,22 +79,23 @@ class SerialPort(Port):
             raise _open_error(port, exc) from None
         except (serial.SerialException, OSError) as exc:
             raise _open_error(port, exc) from None
-        self._timeout = 0.0
+        except NotImplementedError as exc:  # a URL handler without a setting we need
+            raise LinkError(f"{port}: {exc}") from None
         try:
             self._fileno: int | None = self._port.fileno()
         except (AttributeError, NotImplementedError, OSError, serial.SerialException):
             self._fileno = None  # e.g. rfc2217:// and loop://: wait through pyserial's timeout
+        if self._fileno is None:
+            try:
+                self._port.timeout = WAIT_SLICE_S
+            except (serial.SerialException, OSError) as exc:
+                self._port.close()
+                raise _open_error(port, exc) from None
         # A device path opens as pyserial's own class. Its descriptor is read and written
         # directly, one system call each, where pyserial's read and write wrap the same
         # calls in more selects, ioctls and timeout bookkeeping: this is the control
         # loop's hot path. URL handlers (spy:// must see every byte) keep pyserial's methods.
         self._fd = self._fileno if type(self._port) is serial.Serial else None
-
-    def _set_timeout(self, timeout_s: float) -> None:
-        # pyserial reconfigures the port on every timeout change: only change it when needed.
-        if timeout_s != self._timeout:
-            self._port.timeout = timeout_s
-            self._timeout = timeout_s
 
     def read(self, max_bytes: int, timeout_s: float) -> bytes:
         if self._fd is not None:
@@ -98,14 +112,24 @@ class SerialPort(Port):
                 if not ready:
                     return b""
                 return port.read(min(max(port.in_waiting, 1), max_bytes))
-            self._set_timeout(max(timeout_s, 0.0))
-            first = port.read(1)
+            first = self._read_in_slices(timeout_s)
             if not first or max_bytes == 1:
                 return first
             waiting = port.in_waiting
             return first + port.read(min(waiting, max_bytes - 1)) if waiting else first
         except (serial.SerialException, OSError) as exc:
             raise self._lost(exc) from None
+
+    def _read_in_slices(self, timeout_s: float) -> bytes:
+        """One byte as soon as it arrives, or nothing after ``timeout_s`` (to within one
+        `WAIT_SLICE_S`): each slice waits in pyserial's queue or select, in the kernel."""
+        if timeout_s <= 0:
+            return b""
+        deadline = time.monotonic() + timeout_s
+        while True:
+            first = self._port.read(1)
+            if first or time.monotonic() >= deadline:
+                return first
 
     def _read_descriptor(self, fd: int, max_bytes: int, timeout_s: float) -> bytes:
         try:
