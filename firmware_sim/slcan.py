@@ -22,6 +22,13 @@ passes either way (``bitrate_mismatch_frames``).
 
 The host is answered only while a board calls `recv` (select on `fileno` to wait for
 work): the adapter has no thread of its own. Classic CAN only; no CAN FD.
+
+Like a real adapter's tty opened by one program, the pty serves one host at a time: while
+a host has it open, it is exclusive (`rover_hil.link.pty.SlaveOpeners`), and a second
+program (``python -m can.logger`` on the same port, say) fails to open it with "Device or
+resource busy" instead of taking half of the host's bytes. A process with CAP_SYS_ADMIN
+(root) can open it anyway; the adapter counts those opens (``shared_opens``), and the
+host's link then stops with one sentence on the line it could not parse.
 """
 
 from __future__ import annotations
@@ -40,6 +47,8 @@ import tty
 from dataclasses import dataclass
 
 import can
+
+from rover_hil.link.pty import SlaveOpeners
 
 #: Longest line kept (the longest valid one, ``T`` + 8 + 1 + 16 hex digits, has 26 bytes).
 MAX_LINE_BYTES = 64
@@ -72,6 +81,7 @@ class SlcanCounters:
     dropped_closed: int = 0  # board frames while the channel was closed
     dropped_unread: int = 0  # board frames while the host left MAX_UNREAD_BYTES unread
     bitrate_mismatch_frames: int = 0  # frames either way while the host's bitrate was another
+    shared_opens: int = 0  # opens by a second program while a host had the port (root only)
 
 
 class SlcanAdapterBus(can.BusABC):
@@ -91,6 +101,7 @@ class SlcanAdapterBus(can.BusABC):
         self._master: int | None = master
         self._slave: int | None = slave
         self.port = os.ttyname(slave)
+        self._openers = SlaveOpeners(self.port, slave)
         self.channel_info = f"emulated SLCAN adapter on {self.port}"
         self.bus_bitrate = bitrate
         self.counters = SlcanCounters()
@@ -176,8 +187,13 @@ class SlcanAdapterBus(can.BusABC):
         self._flush_unsent()  # finish a cut-short line as soon as the host made room
         if not self._frames:
             master = self._fd(self._master)
-            ready, _, _ = select.select([master], [], [], None if timeout is None else max(timeout, 0.0))
-            if ready:
+            watch = self._openers.fileno()
+            waited = [master] if watch is None else [master, watch]
+            ready, _, _ = select.select(waited, [], [], None if timeout is None else max(timeout, 0.0))
+            if watch in ready:  # a host opened or closed the port: before its bytes
+                self._openers.update()
+                self.counters.shared_opens = self._openers.shared_opens
+            if master in ready:
                 try:
                     self._feed(os.read(master, 4096))
                 except BlockingIOError:
@@ -189,6 +205,8 @@ class SlcanAdapterBus(can.BusABC):
 
     def shutdown(self) -> None:
         super().shutdown()
+        if (openers := getattr(self, "_openers", None)) is not None:
+            openers.close()
         for fd in (self._master, self._slave):
             if fd is not None:
                 with contextlib.suppress(OSError):

@@ -95,6 +95,9 @@ class BusPort(Port):
                 frames.append(message)
         except (can.CanError, OSError) as exc:
             raise LinkError(f"CAN {self.name}: {exc}") from None
+        except ValueError as exc:  # a driver parsing what its adapter sent (python-can's slcan)
+            raise LinkError(f"CAN {self.name}: the driver could not parse what the adapter "
+                            f"sent ({exc}): does another program have the adapter open?") from None
         for message in frames:
             self.frames_rx += 1
             dlc = min(len(message.data), 8)

@@ -12,9 +12,12 @@ keeps the slave open itself, so hosts can come and go; a write nobody reads is d
 from __future__ import annotations
 
 import contextlib
+import ctypes
 import errno
+import fcntl
 import os
 import select
+import struct
 import termios
 import tty
 
@@ -25,6 +28,74 @@ _SPEEDS = {getattr(termios, f"B{rate}"): rate for rate in (
     115200, 230400, 460800, 500000, 576000, 921600, 1000000, 1152000, 1500000, 2000000,
     2500000, 3000000, 3500000, 4000000) if hasattr(termios, f"B{rate}")}
 _SPEED_CODES = {rate: code for code, rate in _SPEEDS.items()}
+
+
+_IN_CLOSE_WRITE, _IN_CLOSE_NOWRITE, _IN_OPEN = 0x08, 0x10, 0x20
+_IN_EVENT = struct.Struct("iIII")  # wd, mask, cookie, len (then len bytes of name)
+
+
+class SlaveOpeners:
+    """Keeps a pty's slave side to one program at a time: counts the programs that open
+    ``slave_path`` (inotify) and, while one has it open, sets the terminal exclusive
+    (TIOCEXCL), so that a second ``open`` fails with EBUSY ("Device or resource busy")
+    instead of silently sharing the bytes. The kernel lets a process with CAP_SYS_ADMIN
+    (root, usually) open an exclusive terminal anyway: `shared_opens` counts those.
+
+    ``slave_fd`` is the caller's own descriptor of the slave (it must be opened before
+    this watch starts; it does not count). `fileno` becomes readable on each open or close:
+    wait on it beside the master and call `update`."""
+
+    def __init__(self, slave_path: str, slave_fd: int):
+        self._slave_fd = slave_fd
+        self.openers = 0
+        self.shared_opens = 0
+        self._fd: int | None = None
+        try:
+            libc = ctypes.CDLL(None, use_errno=True)
+            fd = libc.inotify_init1(os.O_NONBLOCK | os.O_CLOEXEC)
+        except (OSError, AttributeError):  # no inotify here: not exclusive
+            return
+        if fd < 0:
+            return
+        if libc.inotify_add_watch(fd, os.fsencode(slave_path),
+                                  _IN_OPEN | _IN_CLOSE_WRITE | _IN_CLOSE_NOWRITE) < 0:
+            os.close(fd)
+            return
+        self._fd = fd
+
+    @property
+    def watching(self) -> bool:
+        return self._fd is not None
+
+    def fileno(self) -> int | None:
+        return self._fd
+
+    def update(self) -> None:
+        """Take the opens and closes that happened; set or clear exclusive mode."""
+        if self._fd is None:
+            return
+        try:
+            data = os.read(self._fd, 4096)
+        except BlockingIOError:
+            return
+        offset = 0
+        while offset + _IN_EVENT.size <= len(data):
+            _, mask, _, name_length = _IN_EVENT.unpack_from(data, offset)
+            offset += _IN_EVENT.size + name_length
+            if mask & _IN_OPEN:
+                self.openers += 1
+                if self.openers > 1:
+                    self.shared_opens += 1
+            elif mask & (_IN_CLOSE_WRITE | _IN_CLOSE_NOWRITE):
+                self.openers = max(self.openers - 1, 0)
+        with contextlib.suppress(OSError):
+            fcntl.ioctl(self._slave_fd, termios.TIOCEXCL if self.openers else termios.TIOCNXCL)
+
+    def close(self) -> None:
+        if self._fd is not None:
+            with contextlib.suppress(OSError):
+                os.close(self._fd)
+            self._fd = None
 
 
 class PtyPort(Port):
