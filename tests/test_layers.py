@@ -20,6 +20,7 @@ PACKAGES = ("protocol", "firmware_sim", "rover_hil")
 # Layer of a module, by the longest matching prefix of its dotted name.
 LAYERS = {
     "rover_hil.units": "units",
+    "rover_hil.outputs": "outputs",
     "protocol": "protocol",
     "rover_hil.link": "link",
     "rover_hil.wheel": "wheel",
@@ -37,19 +38,21 @@ LAYERS = {
 # What each layer may import besides itself: everything here is below it.
 ALLOWED = {
     "units": set(),
+    "outputs": set(),
     "rover_hil": set(),
     "protocol": {"units"},
     "link": {"protocol", "units"},
     "wheel": {"units"},
     "plant.channel": set(),
-    "plant": {"plant.channel", "wheel", "units"},
-    "firmware_sim": {"protocol", "link", "plant.channel", "units"},
-    "host": {"protocol", "link", "wheel", "units"},
-    "discrepancy": {"wheel", "units"},
-    "reports": {"plant", "plant.channel", "wheel", "units"},
-    "scenarios": {"host", "plant", "plant.channel", "link", "wheel", "protocol", "reports", "units"},
+    "plant": {"plant.channel", "wheel", "units", "outputs"},
+    "firmware_sim": {"protocol", "link", "plant.channel", "units", "outputs"},
+    "host": {"protocol", "link", "wheel", "units", "outputs"},
+    "discrepancy": {"wheel", "units", "outputs"},
+    "reports": {"plant", "plant.channel", "wheel", "units", "outputs"},
+    "scenarios": {"host", "plant", "plant.channel", "link", "wheel", "protocol", "reports", "units",
+                  "outputs"},
     "cli": {"scenarios", "host", "plant", "plant.channel", "firmware_sim", "link", "wheel",
-            "discrepancy", "reports", "protocol", "units", "rover_hil"},
+            "discrepancy", "reports", "protocol", "units", "rover_hil", "outputs"},
     "entry point": {"cli"},
 }
 
