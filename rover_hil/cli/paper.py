@@ -6,6 +6,7 @@ from pathlib import Path
 
 import click
 
+from rover_hil.outputs import OutputError, prepare_folder
 from rover_hil.reports import paper as reproductions
 from rover_hil.wheel.errors import ModelFileError
 from rover_hil.wheel.model import load_model
@@ -34,24 +35,32 @@ def format_rmse_table(rows: list[dict]) -> str:
               help="A named parameter set or a TOML file.")
 @click.option("--model", "model_file", type=click.Path(dir_okay=False, path_type=Path),
               default=None, help="A fitted model.json to overlay on Fig. 6.")
-def paper(which, out_dir, params_name, model_file):
-    """Reproduce fig4, fig5, fig6, fig10 or all of them."""
+@click.option("--force", is_flag=True,
+              help="Write into --out even if it already holds files (they are replaced).")
+def paper(which, out_dir, params_name, model_file, force):
+    """Reproduce fig4, fig5, fig6, fig10 or all of them.
+
+    Each file is written whole (a temporary file renamed into place); an --out folder
+    that already holds files is refused unless --force, and symbolic links are never
+    written through."""
     parameters = load_params(params_name)
     model = None
     if model_file is not None:
         model = _load_model(model_file)
     try:
-        out_dir.mkdir(parents=True, exist_ok=True)
-    except OSError as exc:
-        raise click.ClickException(
-            f"cannot create output folder {out_dir}: {exc.strerror}") from None
+        prepare_folder(out_dir, force=force)
+    except OutputError as exc:
+        raise click.ClickException(str(exc)) from None
     names = list(reproductions.FIGURES) if which == "all" else [which]
     for name in names:
         kwargs = {"model": model} if name == "fig6" else {}
         figure = reproductions.FIGURES[name](parameters, **kwargs)
         csv_path, png_path = out_dir / f"{name}.csv", out_dir / f"{name}.png"
-        figure.write_csv(csv_path)
-        reproductions.plot(figure, png_path)
+        try:
+            figure.write_csv(csv_path)
+            reproductions.plot(figure, png_path)
+        except OutputError as exc:
+            raise click.ClickException(str(exc)) from None
         click.echo(f"{name}: {figure.title} -> {csv_path}, {png_path}")
         for note in figure.notes:
             click.echo(f"  {note}")

@@ -14,6 +14,7 @@ from pathlib import Path
 
 import numpy as np
 
+from rover_hil.outputs import atomic_path
 from rover_hil.plant.rover import Rover, RoverGeometry
 from rover_hil.plant.terrain import hump
 from rover_hil.wheel.model import WheelModel
@@ -35,9 +36,10 @@ class Figure:
     tables: dict[str, list[dict]] = field(default_factory=dict)
 
     def write_csv(self, path: Path) -> None:
+        """The columns as CSV, written atomically (`rover_hil.outputs`)."""
         names = list(self.columns)
         rows = zip(*(np.asarray(self.columns[n]) for n in names), strict=True)
-        with path.open("w", newline="") as handle:
+        with atomic_path(path, "CSV file") as temporary, temporary.open("w", newline="") as handle:
             writer = csv.writer(handle)
             writer.writerow(names)
             for row in rows:
@@ -190,6 +192,20 @@ def _slug(name: str) -> str:
 # ------------------------------------------------------------------------ plots
 
 def plot(figure: Figure, path: Path) -> None:
+    """``figure`` drawn (`draw`) and written to ``path`` atomically."""
+    import matplotlib.pyplot as plt
+
+    drawn = draw(figure)
+    try:
+        with atomic_path(path, "plot") as temporary:
+            drawn.savefig(temporary, dpi=110)
+    finally:
+        plt.close(drawn)
+
+
+def draw(figure: Figure):
+    """``figure`` as a matplotlib figure (the caller closes it). Legends sit where they
+    hide no data: beside the axes when there are many entries."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -199,16 +215,24 @@ def plot(figure: Figure, path: Path) -> None:
     if figure.name == "fig10":
         fig, axes = plt.subplots(2, 1, figsize=(7, 6.5), sharex=True)
         panels = (("rigid", "no suspension (rigid)"), ("bogie", "bogie suspension"))
+        top = max(float(np.max(v)) for k, v in cols.items() if k.startswith("load_N"))
         for ax, (suspension, label) in zip(axes, panels, strict=True):
             for wheel in range(4):
                 ax.plot(cols["x_m"], cols[f"load_N_{suspension}_wheel{wheel + 1}"],
                         label=f"Wheel{wheel + 1}")
             ax.set_ylabel("Vertical load [N]")
             ax.set_title(label)
-            ax.set_ylim(bottom=0)
-            ax.legend(ncol=4, fontsize=8)
+            ax.set_ylim(0, 1.3 * top)  # headroom for the legend, above every curve
+            ax.legend(ncol=4, fontsize=8, loc="upper center")
             ax.grid(alpha=0.3)
         axes[-1].set_xlabel("X [m]")
+        fig.suptitle(figure.title)
+        fig.tight_layout()
+        return fig
+    if figure.name == "fig6":
+        fig, ax = plt.subplots(figsize=(10.5, 5.2))
+        _plot_fig6(ax, figure)
+        ax.legend(fontsize=7.5, loc="upper left", bbox_to_anchor=(1.02, 1.0), borderaxespad=0.0)
     else:
         fig, ax = plt.subplots(figsize=(7, 4.8))
         if figure.name == "fig4":
@@ -223,14 +247,11 @@ def plot(figure: Figure, path: Path) -> None:
                     ax.plot(cols["time_s"], -values * 1000, label=f"theory, slip {name[-5:]}")
             ax.set_xlabel("time [s]")
             ax.set_ylabel("h [mm]")
-        elif figure.name == "fig6":
-            _plot_fig6(ax, figure)
         ax.legend(fontsize=8)
-        ax.grid(alpha=0.3)
+    ax.grid(alpha=0.3)
     fig.suptitle(figure.title)
     fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
+    return fig
 
 
 def _plot_fig6(ax, figure: Figure) -> None:

@@ -1,0 +1,39 @@
+"""``rover-hil paper`` writes its run folder by the output rules (rover_hil.outputs): an
+earlier run is not clobbered without --force, and nothing is written through a link."""
+
+from __future__ import annotations
+
+from tests.harness import run_cli
+
+
+def _one_sentence(result, *needles: str) -> str:
+    assert result.returncode != 0
+    assert "Traceback" not in result.stderr
+    message = result.stderr.strip()
+    assert len(message.splitlines()) == 1, message
+    for needle in needles:
+        assert needle in message, message
+    return message
+
+
+def test_paper_refuses_an_earlier_run_folder_unless_forced(tmp_path):
+    out = tmp_path / "paper-out"
+    first = run_cli("paper", "fig4", "--out", str(out))
+    assert first.returncode == 0, first.stderr
+    assert sorted(p.name for p in out.iterdir()) == ["fig4.csv", "fig4.png"]
+    written = (out / "fig4.csv").read_bytes()
+    _one_sentence(run_cli("paper", "fig4", "--out", str(out)), str(out), "--force")
+    forced = run_cli("paper", "fig4", "--out", str(out), "--force")
+    assert forced.returncode == 0, forced.stderr
+    assert (out / "fig4.csv").read_bytes() == written
+    assert sorted(p.name for p in out.iterdir()) == ["fig4.csv", "fig4.png"]  # no temporaries
+
+
+def test_paper_never_writes_through_a_symbolic_link(tmp_path):
+    out = tmp_path / "paper-out"
+    out.mkdir()
+    victim = tmp_path / "precious.txt"
+    victim.write_text("keep me")
+    (out / "fig4.csv").symlink_to(victim)
+    _one_sentence(run_cli("paper", "fig4", "--out", str(out), "--force"), "symbolic link")
+    assert victim.read_text() == "keep me"
