@@ -43,14 +43,9 @@ def demo(out_dir, scenario_name, velocity_source, slip_target, seed, pace, link,
     station in separate processes over a real pty, in lockstep. The rover starts at
     rest, accelerates on level sand, then meets a slope. Writes, per controller,
     link.csv (every frame) and truth.csv (the plant's ground truth) under
-    OUT/speed and OUT/slip, and fig12.png (slip vs time), panels.png (duty, wheel
+    OUT/speed and OUT/slip, and SCENARIO.png (slip vs time), panels.png (duty, wheel
     speed, travel speed, sinkage, position), summary.md and summary.json into OUT."""
-    from rover_hil.reports.traction import (
-        format_table,
-        plot_fig12,
-        plot_panels,
-        slope_start_time_s,
-    )
+    from rover_hil.reports.traction import figure_name, format_table, plot_fig12, plot_panels
     from rover_hil.scenarios import ScenarioError, load_scenario
     from rover_hil.scenarios.run import RunError, run_scenario
 
@@ -77,10 +72,9 @@ def demo(out_dir, scenario_name, velocity_source, slip_target, seed, pace, link,
             raise click.ClickException(str(exc)) from None
         finally:
             end_progress_line()
-    start_x = scenario.terrain.get("start_x_m")
-    onset = slope_start_time_s(truths["speed"], start_x) if start_x is not None else None
     title = f"{scenario.name}: {scenario.description}"
-    plot_fig12(truths, out_dir / "fig12.png", title, onset)
+    plot_name = figure_name(scenario.name)
+    plot_fig12(truths, out_dir / plot_name, title, scenario.terrain.get("start_x_m"))
     plot_panels(truths, out_dir / "panels.png", title)
     results = {}
     for name, summary in summaries.items():
@@ -103,7 +97,7 @@ def demo(out_dir, scenario_name, velocity_source, slip_target, seed, pace, link,
     over = "a pty" if link == "serial" else "CAN through an emulated SLCAN adapter on a pty"
     click.echo(f"\n{title} — {wall:.1f} s wall for both runs over {over}\n")
     click.echo(table)
-    click.echo(f"\nfig12.png, panels.png, summary.md, summary.json and the logs are in {out_dir}")
+    click.echo(f"\n{plot_name}, panels.png, summary.md, summary.json and the logs are in {out_dir}")
 
 
 commands = [demo]

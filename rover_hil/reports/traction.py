@@ -11,6 +11,7 @@ from pathlib import Path
 
 import numpy as np
 
+from rover_hil.outputs import atomic_path
 from rover_hil.units import WHEELS
 from rover_hil.wheel.motor import MotorParameters
 
@@ -83,25 +84,50 @@ def _pyplot():
     return plt
 
 
-def plot_fig12(truths: dict[str, np.ndarray], png: Path, title: str, slope_start_s=None) -> None:
-    """The paper's Fig. 12: slip of one wheel (front-left) against time, per controller."""
+def _save(plt, figure, png: Path, dpi: int) -> None:
+    """``figure`` to ``png`` atomically (`rover_hil.outputs`), then closed."""
+    try:
+        with atomic_path(png, "plot") as temporary:
+            figure.savefig(temporary, dpi=dpi)
+    finally:
+        plt.close(figure)
+
+
+def plot_fig12(truths: dict[str, np.ndarray], png: Path, title: str,
+               slope_start_x_m: float | None = None) -> None:
+    """`draw_fig12` written to ``png`` atomically."""
+    _save(_pyplot(), draw_fig12(truths, title, slope_start_x_m), png, 110)
+
+
+def draw_fig12(truths: dict[str, np.ndarray], title: str, slope_start_x_m: float | None = None):
+    """The paper's Fig. 12: slip of one wheel (front-left) against time, per controller.
+    With ``slope_start_x_m``, a marker where each run's front wheels reach the slope, in
+    that run's colour: the runs travel at different speeds and get there at different
+    times (a run that never does gets none). The caller closes the figure."""
     plt = _pyplot()
     figure, axis = plt.subplots(figsize=(7, 4))
     for name, truth in truths.items():
-        axis.plot(truth["time_s"], truth["slip_fl"], label=f"{name} control")
-    if slope_start_s is not None:
-        axis.axvline(slope_start_s, color="grey", ls=":", lw=1)
-        axis.text(slope_start_s, 1.02, " slope", color="grey", fontsize=8, va="bottom")
+        (line,) = axis.plot(truth["time_s"], truth["slip_fl"], label=f"{name} control")
+        onset = None if slope_start_x_m is None else slope_start_time_s(truth, slope_start_x_m)
+        if onset is not None:
+            axis.axvline(onset, color=line.get_color(), ls=":", lw=1,
+                         label=f"{name}: front wheels reach the slope ({onset:.1f} s)")
     axis.set_xlabel("Time [s]")
     axis.set_ylabel("Slip ratio (front-left wheel)")
     axis.set_ylim(0.0, 1.1)
     axis.set_xlim(left=0.0)
     axis.grid(alpha=0.3)
-    axis.legend()
+    axis.legend(fontsize=8)
     axis.set_title(title)
     figure.tight_layout()
-    figure.savefig(png, dpi=110)
-    plt.close(figure)
+    return figure
+
+
+def figure_name(scenario_name: str) -> str:
+    """The slip-against-time plot of a scenario's run: named after the scenario (fig12.png
+    for fig12, hump.png for hump), a file name even for a scenario given as a path."""
+    stem = Path(scenario_name).name.removesuffix(".toml")
+    return "".join(c if c.isalnum() or c in "-_." else "_" for c in stem).strip(".") + ".png"
 
 
 def plot_panels(truths: dict[str, np.ndarray], png: Path, title: str) -> None:
@@ -120,8 +146,7 @@ def plot_panels(truths: dict[str, np.ndarray], png: Path, title: str) -> None:
     axes[0].set_title(title)
     axes[-1].set_xlabel("Time [s]")
     figure.tight_layout()
-    figure.savefig(png, dpi=100)
-    plt.close(figure)
+    _save(plt, figure, png, 100)
 
 
 def slope_start_time_s(truth: np.ndarray, start_x_m: float, half_wheelbase_m: float = 0.35):
