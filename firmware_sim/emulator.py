@@ -33,6 +33,7 @@ from rover_hil.link.pty import PtyPort
 from rover_hil.link.serial import SerialLink
 from rover_hil.link.serial_port import SerialPort
 from rover_hil.link.uart import BaudMismatch
+from rover_hil.outputs import OutputError, check_target, write_atomically
 
 from .board import Board, wire_telemetry_limit_hz
 from .config import BoardConfig
@@ -175,18 +176,18 @@ def reduce_timer_slack() -> bool:
 
 
 def _write_json_atomically(path: str, payload: dict) -> None:
-    target = Path(path)
-    temporary = target.with_name(f".{target.name}.{os.getpid()}.tmp")
-    temporary.write_text(json.dumps(payload) + "\n")
-    os.replace(temporary, target)
+    write_atomically(path, json.dumps(payload) + "\n")
 
 
 def serve(config: BoardConfig, options: ServeOptions, announce=print) -> dict:
     """Run the boards until SIGINT/SIGTERM; return the final statistics."""
-    if options.truth_log:
-        folder = Path(options.truth_log).resolve().parent
-        if not folder.is_dir():
-            raise EmulatorError(f"cannot write the truth log: folder {folder} does not exist")
+    for path, what in ((options.truth_log, "truth log"), (options.ready_file, "ready file"),
+                       (options.stats_file, "stats file")):
+        if path:  # before the plant's slow start
+            try:
+                check_target(path, what)
+            except OutputError as exc:
+                raise EmulatorError(str(exc)) from None
     emulator: Emulator | None = None
     phase = "starting"  # then "running", then "stopping"
 
@@ -226,7 +227,7 @@ def serve(config: BoardConfig, options: ServeOptions, announce=print) -> dict:
         emulator.run()
     except _Shutdown:
         pass
-    except (LinkError, PlantError) as exc:
+    except (LinkError, PlantError, OutputError) as exc:
         raise EmulatorError(str(exc)) from None
     finally:
         phase = "stopping"

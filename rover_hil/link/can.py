@@ -13,6 +13,8 @@ python-can's ``can.player`` replays and `protocol.CanDecoder` (or the DBC file) 
 from __future__ import annotations
 
 import contextlib
+import logging
+import socket
 import time
 from collections.abc import Mapping
 
@@ -37,16 +39,72 @@ from .can_config import CanConfig
 from .pacing import BusPacer
 
 SEND_TIMEOUT_S = 0.5
+SOCKETCAND_CONNECT_TIMEOUT_S = 5.0
 READ_FRAMES = 256
+
+
+def _reach_socketcand(config: dict, name: str) -> None:
+    """python-can's socketcand driver retries a refused connection for 10 s without a
+    pause, logging a warning each time (about 180,000 lines): try once here instead."""
+    host, port = config.get("host"), config.get("port")
+    if host is None or port is None:
+        return  # the driver names the missing argument
+    try:
+        socket.create_connection((str(host), int(port)), timeout=SOCKETCAND_CONNECT_TIMEOUT_S).close()
+    except (OSError, ValueError) as exc:
+        reason = "connection refused" if isinstance(exc, ConnectionRefusedError) else \
+            (getattr(exc, "strerror", None) or str(exc) or type(exc).__name__)
+        raise LinkError(f"cannot open CAN {name}: no socketcand at {host}:{port} ({reason})") from None
+
+
+class _Held(logging.Handler):
+    def __init__(self):
+        super().__init__()
+        self.records: list[logging.LogRecord] = []
+
+    def emit(self, record: logging.LogRecord) -> None:
+        self.records.append(record)
+
+
+@contextlib.contextmanager
+def _driver_warnings_held():
+    """python-can's drivers log while loading ("Kvaser canlib is unavailable."): their
+    records are held back, and shown only if the bus opens; a failure is one sentence."""
+    logger = logging.getLogger("can")
+    held, propagate = _Held(), logger.propagate
+    logger.addHandler(held)
+    logger.propagate = False
+    opened = False
+    try:
+        yield
+        opened = True
+    finally:
+        logger.removeHandler(held)
+        logger.propagate = propagate
+        if opened:
+            for record in held.records:
+                logging.getLogger(record.name).handle(record)
 
 
 def open_can_bus(config: dict) -> can.BusABC:
     """A python-can bus for a resolved configuration; one clear sentence if it fails."""
+    with _driver_warnings_held():
+        return _open_can_bus(config)
+
+
+def _open_can_bus(config: dict) -> can.BusABC:
     name = f"{config['interface']} channel {config['channel']}"
+    if config["interface"] == "socketcand":
+        _reach_socketcand(config, name)
     try:
         return can.Bus(ignore_config=True, **config)
     except can.CanInterfaceNotImplementedError as exc:
         raise LinkError(f"CAN interface {config['interface']!r} is not available here: {exc}") from None
+    except (NameError, ImportError, AttributeError) as exc:
+        # A vendor driver whose library is missing (python-can's kvaser: a NameError).
+        raise LinkError(f"cannot open CAN {name}: python-can's {config['interface']} driver "
+                        f"could not load its vendor library ({type(exc).__name__}: {exc}); is "
+                        "the vendor's driver installed?") from None
     except (can.CanError, OSError, ValueError, TypeError) as exc:
         text = str(exc).strip() or type(exc).__name__
         if "Address family not supported" in text:

@@ -32,6 +32,17 @@ def is_url(port: str) -> bool:
     return "://" in port
 
 
+def _check_url(port: str) -> None:
+    """A TCP URL names its port: pyserial's own message for one that does not is a
+    comparison of int with None."""
+    scheme, sep, rest = port.partition("://")
+    if not sep or scheme.lower() not in ("socket", "rfc2217"):
+        return
+    host, colon, number = rest.split("?", 1)[0].split("/", 1)[0].rpartition(":")
+    if not colon or not host or not number.isdigit() or not 0 < int(number) < 65536:
+        raise LinkError(f"{port}: give the host and TCP port, {scheme}://HOST:PORT")
+
+
 def _write_timeout_for(port: str, write_timeout_s: float | None) -> float | None:
     return None if port.lower().startswith(_NO_WRITE_TIMEOUT) else write_timeout_s
 
@@ -68,6 +79,7 @@ class SerialPort(Port):
         if exclusive is None:
             exclusive = not is_url(port)
         kwargs = {"exclusive": True} if exclusive else {}
+        _check_url(port)
         try:
             self._port = serial.serial_for_url(
                 port, baudrate=baudrate, timeout=0,
