@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import click
 
-from protocol.can import DEFAULT_BITRATE
+from protocol.can import DEFAULT_BITRATE, DEFAULT_BOARD_NODE
 from rover_hil.link.can_config import CanConfig
 
 
@@ -38,8 +38,10 @@ def can_bus_options(function):
                           "[default: drive: CAN_CHANNEL or python-can's config file]"),
         click.option("--can-bitrate", type=click.IntRange(min=10_000, max=1_000_000), default=None,
                      help=f"Bus bitrate, bit/s.  [default: CAN_BITRATE, else {DEFAULT_BITRATE}]"),
-        click.option("--can-node", type=click.IntRange(1, 15), default=1, show_default=True,
-                     help="The boards' node number (in every identifier, protocol/SPEC.md)."),
+        click.option("--can-node", type=click.IntRange(1, 15), default=None,
+                     help="The boards' node number (in every identifier, protocol/SPEC.md).  "
+                          f"[default: {DEFAULT_BOARD_NODE}; drive --ready-file: the "
+                          "emulator's, which a given one must match]"),
         click.option("--can-option", "can_option_pairs", multiple=True, metavar="KEY=VALUE",
                      help="A further python-can interface argument (repeatable), e.g. "
                           "sleep_after_open=0 for slcan, host=... for socketcand."),
@@ -56,11 +58,13 @@ def can_bus_options(function):
 
 def can_config_from(kwargs: dict) -> CanConfig:
     """Pops the options `can_bus_options` added."""
+    node = kwargs.pop("can_node")
     return CanConfig(
         interface=kwargs.pop("can_interface"),
         channel=kwargs.pop("can_channel"),
         bitrate=kwargs.pop("can_bitrate"),
-        node=kwargs.pop("can_node"),
+        node=DEFAULT_BOARD_NODE if node is None else node,
+        node_given=node is not None,
         options=parse_bus_options(kwargs.pop("can_option_pairs")),
         config_file=kwargs.pop("can_config"),
         log=kwargs.pop("can_log"),

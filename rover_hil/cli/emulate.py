@@ -95,7 +95,8 @@ def emulate(link, use_pty, port, baud, pace, lockstep, terrain, scenario, suspen
                            ready_file=ready_file, stats_file=stats_file, link=link,
                            can=can_config, model=model, model_description=model_description)
     try:
-        stats = serve(config, options, announce=lambda text: click.echo(text))
+        # With --json, stdout is the JSON alone: the human lines go to stderr.
+        stats = serve(config, options, announce=lambda text: click.echo(text, err=as_json))
     except EmulatorError as exc:
         raise click.ClickException(str(exc)) from None
     if as_json:

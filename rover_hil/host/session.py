@@ -80,10 +80,14 @@ def link_from_ready(info: dict, kind: str | None = None, *, baud: int | None = N
         return LinkSpec("serial", info["port"], baud or info.get("baud") or 115_200)
     given = can or CanConfig()
     options = {**info.get("can_options", {}), **given.options}
+    node = info.get("can_node", given.node)
+    if given.node_given and given.node != node:
+        raise SessionError(f"the emulator's ready file serves CAN node {node}, not node "
+                           f"{given.node}: leave the node out or give {node}")
     return LinkSpec("can", can=replace(
         given, interface=given.interface or info["can_interface"],
         channel=given.channel or info["can_channel"], bitrate=given.bitrate or info["can_bitrate"],
-        node=info.get("can_node", given.node), options=options))
+        node=node, options=options))
 
 
 def _open_log(path: Path | None):

@@ -20,13 +20,15 @@ from .base import LinkError
 class CanConfig:
     """What was said about the CAN bus; None leaves it to python-can's configuration.
 
-    ``node`` is the boards' node number (1 … 15); ``options`` further python-can interface
+    ``node`` is the boards' node number (1 … 15), ``node_given`` whether it was said (a
+    ready file's node must then match it); ``options`` further python-can interface
     arguments; ``log`` a python-can log file for every frame."""
 
     interface: str | None = None
     channel: str | None = None
     bitrate: int | None = None
     node: int = DEFAULT_BOARD_NODE
+    node_given: bool = False
     options: dict = field(default_factory=dict)
     config_file: str | None = None
     log: str | None = None
