@@ -133,7 +133,9 @@ def show_progress(done_s: float, total_s: float, label: str = "") -> None:
     """A status line rewritten in place on a terminal's stderr (a --json stdout stays
     pure; logs and pipes get nothing, so errors stay one sentence)."""
     if sys.stderr.isatty():
-        click.echo(f"\r{label}t = {done_s:6.2f} / {total_s:g} s board time ", err=True, nl=False)
+        share = 100 * min(done_s / total_s, 1.0) if total_s > 0 else 100.0
+        click.echo(f"\r{label}t = {done_s:6.2f} / {total_s:g} s board time ({share:3.0f} %) ",
+                   err=True, nl=False)
 
 
 def end_progress_line() -> None:

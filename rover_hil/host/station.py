@@ -245,6 +245,8 @@ class Station:
                     done = (time_s - self.first_time_s >= duration_s - 1e-9 or
                             (max_cycles is not None and self.control_cycles >= max_cycles))
                     if done:
+                        if self.progress is not None:  # the end, not the last second's value
+                            self.progress(time_s - self.first_time_s, duration_s)
                         break
                     if self.progress is not None and time.monotonic() >= self._next_progress_wall_s:
                         self.progress(time_s - self.first_time_s, duration_s)
