@@ -55,7 +55,7 @@ done < /etc/modules-load
 mkdir -p /share /host
 mount_9p share /share rw || die "mount the share (9p tag 'share')"
 # SHARE_PATH: the share's path on the host; CACHE_PATH: a persistent writable folder (may be
-# empty); KEEP_PATH: see below (may be empty).
+# empty); KEEP_PATHS: see below (may be empty).
 . /share/vm.conf || die "read vm.conf from the share"
 
 mount_9p hostroot /host ro,cache=loose || die "mount the host's root (9p tag 'hostroot')"
@@ -66,15 +66,30 @@ mkdir -p /host/dev/pts /host/dev/shm
 # The firmware emulator talks over ptys: devpts next to devtmpfs's /dev/ptmx makes them work.
 mount -t devpts -o gid=5,mode=620,ptmxmode=666 devpts /host/dev/pts || die "mount /host/dev/pts"
 mount -t tmpfs -o mode=1777 tmpfs /host/dev/shm || die "mount /host/dev/shm"
-# KEEP_PATH: a host folder under /tmp the jobs need (a checkout cloned there), kept visible
-# through the guest's fresh /tmp.
-if [ -n "$KEEP_PATH" ]; then
-    mkdir -p /keep && mount --bind "/host$KEEP_PATH" /keep || die "keep $KEEP_PATH"
-fi
+# KEEP_PATHS: host folders under /tmp the jobs need (a checkout cloned there, a virtualenv
+# and its site-packages), one per line, kept visible through the guest's fresh /tmp: each
+# is bound aside before the tmpfs goes over /tmp, then bound back at its own path.
+keep_paths() {  # $1: save or restore
+    set -f
+    saved_ifs=$IFS
+    IFS='
+'
+    i=0
+    for path in $KEEP_PATHS; do
+        [ -n "$path" ] || continue
+        i=$((i + 1))
+        if [ "$1" = save ]; then
+            mkdir -p "/keep/$i" && mount --bind "/host$path" "/keep/$i" || die "keep $path"
+        else
+            mkdir -p "/host$path" && mount --bind "/keep/$i" "/host$path" || die "bind $path"
+        fi
+    done
+    IFS=$saved_ifs
+    set +f
+}
+keep_paths save
 mount -t tmpfs -o mode=1777 tmpfs /host/tmp || die "mount /host/tmp"
-if [ -n "$KEEP_PATH" ]; then
-    mkdir -p "/host$KEEP_PATH" && mount --bind /keep "/host$KEEP_PATH" || die "bind $KEEP_PATH"
-fi
+keep_paths restore
 if [ -d /host/run ]; then
     mount -t tmpfs -o mode=755 tmpfs /host/run || die "mount /host/run"
 fi

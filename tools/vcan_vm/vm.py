@@ -580,6 +580,40 @@ def run_natively(jobs: Sequence[Job], run_dir: Path) -> dict[str, Result]:
     return results
 
 
+def paths_the_jobs_need() -> list[Path]:
+    """The host folders a job's Python needs: the checkout, the running interpreter's
+    prefixes and executable's folder (a virtualenv), its site-packages, the folders on
+    PYTHONPATH, and where rover_hil is imported from (an editable install's source)."""
+    import importlib.util
+    import site
+
+    paths = [REPO_ROOT, Path(sys.prefix), Path(sys.exec_prefix), Path(sys.base_prefix),
+             Path(sys.executable).parent]
+    with contextlib.suppress(AttributeError):  # an old virtualenv's site has neither
+        paths += [Path(p) for p in site.getsitepackages()]
+        paths.append(Path(site.getusersitepackages()))
+    paths += [Path(p) for p in os.environ.get("PYTHONPATH", "").split(os.pathsep) if p]
+    with contextlib.suppress(ImportError, ValueError):
+        spec = importlib.util.find_spec("rover_hil")
+        if spec is not None and spec.origin:
+            paths.append(Path(spec.origin).parents[1])
+    return paths
+
+
+def kept_through_tmp(paths: Sequence[Path | str], tmp: str = "/tmp") -> list[str]:
+    """Of ``paths``, those under ``tmp`` (which the guest mounts afresh), absolute and
+    resolved, each once, and none inside another (binding the outer one keeps it), sorted."""
+    root = Path(tmp)
+    under = set()
+    for path in paths:
+        absolute = Path(os.path.abspath(path))
+        for candidate in (absolute, Path(os.path.realpath(absolute))):
+            if candidate != root and candidate.is_relative_to(root):
+                under.add(candidate)
+    outermost = [p for p in under if not any(p != q and p.is_relative_to(q) for q in under)]
+    return sorted(str(p) for p in outermost)
+
+
 def _qemu_path(path: Path) -> str:
     return str(path).replace(",", ",,")  # QEMU's option syntax doubles a literal comma
 
@@ -637,12 +671,12 @@ class VcanVM:
             "NUMBA_CACHE_DIR": str(self.cache_dir / "numba"),
         }
         folders = _write_jobs(jobs, run_dir, guest_env)
-        # The guest's /tmp is a fresh tmpfs; a checkout under the host's /tmp (a CI clone) must
-        # stay visible through it, at its own path, for the jobs and the editable install.
-        keep = REPO_ROOT if REPO_ROOT.is_relative_to("/tmp") else ""
+        # The guest's /tmp is a fresh tmpfs; what the jobs need from under the host's /tmp (a
+        # CI clone, a virtualenv) must stay visible through it, each at its own path.
+        keep = "\n".join(kept_through_tmp(paths_the_jobs_need()))
         (run_dir / "vm.conf").write_text(
             f"SHARE_PATH={shlex.quote(str(run_dir))}\nCACHE_PATH={shlex.quote(str(self.cache_dir))}\n"
-            f"KEEP_PATH={shlex.quote(str(keep))}\n"
+            f"KEEP_PATHS={shlex.quote(keep)}\n"
         )
         ready_file, done_file, failed_file = run_dir / "ready", run_dir / "done", run_dir / "init-failed"
         for stale in (ready_file, done_file, failed_file):
