@@ -245,7 +245,7 @@ CAN_COUNTERS = (
     "incomplete_messages",  # partial messages dropped: a segment went missing
     "stray_segments",  # a segment out of order, with a wrong tag, or with no message begun
     "foreign_frames",  # other identifiers, extended, remote or error frames: not ours
-    "duplicate_segments",  # an exact repeat of the segment just taken: ignored
+    "duplicate_segments",  # an exact repeat of the frame just taken: ignored
 )
 
 
@@ -261,7 +261,9 @@ class CanDecoder:
     the message a frame completed, a `FrameError` for a frame that spoiled one (its
     ``counter`` names what went wrong, ``"+"``-joined when it was two things), or None.
     Frames for other nodes or directions are counted as foreign and ignored, as on any
-    shared bus. At most one partial message per message type is held.
+    shared bus. At most one partial message per message type is held. Every data byte is
+    accounted for: ``bytes_rx == bytes_ok + bytes_discarded + buffered_bytes +
+    bytes_duplicate + bytes_foreign``.
     """
 
     def __init__(self, receiver: str, board_node: int = DEFAULT_BOARD_NODE) -> None:
@@ -283,14 +285,22 @@ class CanDecoder:
         self.bytes_discarded = 0
         self.bytes_rx = 0  # data bytes of every frame given, other nodes' included
         self.bytes_ok = 0  # data bytes of the messages completed
+        self.bytes_duplicate = 0  # data bytes of the repeats ignored
+        self.bytes_foreign = 0  # data bytes of the frames not ours
+        # (identifier, data) of the last frame taken into a message: its exact repeat is
+        # CAN's double reception. None after a frame was dropped.
+        self._last_taken: tuple[int, bytes] | None = None
 
     @property
     def counters(self) -> dict[str, int]:
-        return {name: getattr(self, name) for name in (*CAN_COUNTERS, "bytes_discarded")}
+        return {name: getattr(self, name) for name in (*CAN_COUNTERS, "bytes_discarded",
+                                                       "bytes_duplicate", "bytes_foreign")}
 
     def join_stream(self) -> None:
-        """As `FrameDecoder.join_stream`. Nothing to do: CAN frames delimit themselves, and
-        the later segments of a message joined mid-way are counted as stray."""
+        """As `FrameDecoder.join_stream`. CAN frames delimit themselves, and the later
+        segments of a message joined mid-way are counted as stray; a frame after the join
+        is no repeat of one before it."""
+        self._last_taken = None
 
     @property
     def open_messages(self) -> int:
@@ -318,20 +328,25 @@ class CanDecoder:
         segment = self.segment_for(frame)
         if segment is None:
             self.foreign_frames += 1
+            self.bytes_foreign += len(frame.data or b"")
             return None
         self.can_frames += 1
         data = bytes(frame.data)
         name = segment.message
         if len(data) != segment.dlc:
             self.length_errors += 1
+            self._last_taken = None
             return self._discard(name, data, "length_errors")
+        ident = frame.arbitration_id
+        if self._last_taken == (ident, data):
+            # CAN's one known double reception (an error in the last EOF bit makes the sender
+            # repeat a frame the receiver already took): not a loss, whether the frame began,
+            # continued or completed a message, or was a whole one.
+            self.duplicate_segments += 1
+            self.bytes_duplicate += len(data)
+            return None
         values = segment.layout.unpack(data)
         partial = self._partial.get(name)
-        if partial is not None and len(partial[2]) == segment.index + 1 and partial[2][-1] == data:
-            # CAN's one known double reception (an error in the last EOF bit makes the sender
-            # repeat a frame the receiver already took): not a loss.
-            self.duplicate_segments += 1
-            return None
         error = None
         if segment.index == 0:
             if name in self._partial:  # the previous one never got its last segment
@@ -341,8 +356,10 @@ class CanDecoder:
             if (partial is None or len(partial[2]) != segment.index
                     or values[0] != partial[0] & 0xFF):
                 self.stray_segments += 1
+                self._last_taken = None
                 return self._discard(name, data, "stray_segments")
             partial[2].append(data)
+        self._last_taken = (ident, data)
         seq, raws, pieces = partial
         for field_index, position in segment.field_slots:
             raws[field_index] = values[position]

@@ -251,9 +251,11 @@ def _can_section() -> list[str]:
         "1. extended, remote or error frame, or an identifier that is not one of its frames "
         "(another node, the other direction): ignored [`foreign_frames`]",
         "2. DLC ≠ the frame's: dropped, with the message it belongs to [`length_errors`]",
-        "3. an exact repeat of the segment just taken (CAN's one double reception: an error in "
-        "the last bit of the end of frame makes the sender repeat a frame the receiver "
-        "already took): ignored [`duplicate_segments`]",
+        "3. an exact repeat (identifier and data) of the frame just taken (CAN's one double "
+        "reception: an error in the last bit of the end of frame makes the sender repeat a "
+        "frame the receiver already took), whether that frame began, continued or completed "
+        "a message or was a whole one: ignored, the message is delivered once "
+        "[`duplicate_segments`, its bytes in `bytes_duplicate`]",
         "4. first segment: begins a message; one of the same type still incomplete is dropped "
         "[`incomplete_messages`]",
         "5. a later segment that is not the next one expected, whose `seq_tag` ≠ `seq & 0xFF`, "
@@ -263,7 +265,9 @@ def _can_section() -> list[str]:
         "Every partial message dropped counts in `incomplete_messages`, and its bytes add to "
         "`bytes_discarded`. Nothing is answered (no NACK): the seq of a broken message cannot "
         "be trusted. A receiver holds at most one incomplete message per type; whatever came "
-        "before, the next intact message decodes.",
+        "before, the next intact message decodes. Every data byte received is accounted for: "
+        "`bytes_rx` = `bytes_ok` (messages assembled) + `bytes_discarded` + the bytes of the "
+        "message still incomplete + `bytes_duplicate` + `bytes_foreign`.",
         "",
         "### Watchdog and heartbeat",
         "",

@@ -204,7 +204,7 @@ class BusPort(Port):
 def decoder_counters(decoder: CanDecoder) -> dict:
     """The counts of a CAN receiver, under the names a serial one uses where they match;
     the serial decoder's error counters are 0, so that both read alike. ``bytes_idle`` is
-    the data of frames for other nodes."""
+    the data of frames for other nodes, ``bytes_duplicate`` that of the repeats ignored."""
     return {
         "frames_rx": decoder.frames_ok,
         "bytes_rx": decoder.bytes_rx,
@@ -212,8 +212,9 @@ def decoder_counters(decoder: CanDecoder) -> dict:
         **{name: getattr(decoder, name) for name in ERROR_COUNTERS},
         "joined_mid_frame": 0,
         "bytes_discarded": decoder.bytes_discarded,
+        "bytes_duplicate": decoder.bytes_duplicate,
         "bytes_idle": (decoder.bytes_rx - decoder.bytes_ok - decoder.bytes_discarded
-                       - decoder.buffered_bytes),
+                       - decoder.buffered_bytes - decoder.bytes_duplicate),
         "bytes_buffered": decoder.buffered_bytes,
         "can_frames_rx": decoder.can_frames,
         "foreign_frames": decoder.foreign_frames,

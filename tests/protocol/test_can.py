@@ -167,10 +167,9 @@ def test_duplicated_segment(k: int) -> None:
     decoder = CanDecoder(HOST)
     got = received(decoder, stream + telemetry(BAD + 1))
     assert got == [BAD, BAD + 1]
-    if k == SEGMENT_COUNT - 1:  # the repeat comes after the message completed
-        assert_recovered(decoder, got, stray_segments=1)
-    else:  # CAN's double reception of a frame: ignored, nothing lost
-        assert_recovered(decoder, got, duplicate_segments=1)
+    # CAN's double reception of a frame, the last one included: ignored, nothing lost.
+    assert_recovered(decoder, got, duplicate_segments=1)
+    assert decoder.bytes_duplicate == len(stream[k].data) and decoder.bytes_discarded == 0
 
 
 @pytest.mark.parametrize("k", range(SEGMENT_COUNT - 1))
