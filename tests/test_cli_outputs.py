@@ -37,3 +37,19 @@ def test_paper_never_writes_through_a_symbolic_link(tmp_path):
     (out / "fig4.csv").symlink_to(victim)
     _one_sentence(run_cli("paper", "fig4", "--out", str(out), "--force"), "symbolic link")
     assert victim.read_text() == "keep me"
+
+
+def test_can_decode_writes_its_csv_whole_and_not_through_a_link(tmp_path):
+    bogus = tmp_path / "not-a-can-log.log"
+    bogus.write_text("this is no candump line\n")
+    out = tmp_path / "out.csv"
+    out.write_text("an earlier decode\n")
+    _one_sentence(run_cli("can-decode", str(bogus), "--out", str(out)))
+    assert out.read_text() == "an earlier decode\n"  # a failed decode leaves the old file
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["not-a-can-log.log", "out.csv"]
+    victim = tmp_path / "precious.txt"
+    victim.write_text("keep me")
+    link = tmp_path / "linked.csv"
+    link.symlink_to(victim)
+    _one_sentence(run_cli("can-decode", str(bogus), "--out", str(link)), "symbolic link")
+    assert victim.read_text() == "keep me"

@@ -41,7 +41,7 @@ ALLOWED = {
     "outputs": set(),
     "rover_hil": set(),
     "protocol": {"units"},
-    "link": {"protocol", "units"},
+    "link": {"protocol", "units", "outputs"},
     "wheel": {"units"},
     "plant.channel": set(),
     "plant": {"plant.channel", "wheel", "units", "outputs"},

@@ -21,14 +21,17 @@ def can_decode(log, out_path, can_node, as_json):
     CSV log `drive --log` writes: every message of board node --can-node, host commands as
     tx rows, board replies as rx rows, broken messages as error rows."""
     from rover_hil.host.can_replay import CanLogError, replay_can_log
+    from rover_hil.outputs import OutputError, atomic_path
 
-    try:
-        with open(out_path, "w", newline="") as stream:
+    try:  # written whole or not at all: a log that fails half-way leaves no partial CSV
+        with atomic_path(out_path, "CSV log") as temporary, \
+                open(temporary, "w", newline="") as stream:
             summary = replay_can_log(log, stream, can_node)
+    except OutputError as exc:
+        raise click.ClickException(str(exc)) from None
     except OSError as exc:
         raise click.ClickException(f"cannot write {out_path}: {exc.strerror}") from None
     except CanLogError as exc:
-        out_path.unlink(missing_ok=True)
         raise click.ClickException(str(exc)) from None
     summary["out"] = str(out_path)
     if as_json:

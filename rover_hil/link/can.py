@@ -33,6 +33,7 @@ from protocol.can import (
     encode_can_message,
 )
 from protocol.stream import ERROR_COUNTERS as SERIAL_ERRORS
+from rover_hil.outputs import OutputError, check_target
 
 from .base import LinkError, LinkTimeout, MessageLink, Port, Received
 from .can_config import CanConfig
@@ -133,6 +134,10 @@ class BusPort(Port):
         self.send_failures = 0
         self._logger = None
         if log_path is not None:
+            try:
+                check_target(log_path, "CAN log")  # python-can's writers follow links
+            except OutputError as exc:
+                raise LinkError(str(exc)) from None
             try:
                 self._logger = can.Logger(str(log_path))
             except (OSError, ValueError) as exc:
