@@ -4,11 +4,13 @@ so that the guest runs the same interpreter with the same packages. No VM is boo
 
 from __future__ import annotations
 
+import subprocess
 import sys
 from pathlib import Path
 
 import click
-from vm import kept_through_tmp, paths_the_jobs_need  # tools/vcan_vm/vm.py (see conftest.py)
+import vm  # tools/vcan_vm/vm.py (see conftest.py)
+from vm import kept_through_tmp, paths_the_jobs_need
 
 
 def test_only_folders_under_tmp_are_kept_each_once_and_outermost_first():
@@ -34,3 +36,35 @@ def test_a_virtualenv_under_tmp_is_kept(monkeypatch):
     monkeypatch.setenv("PYTHONPATH", "/tmp/ci-clone")
     kept = kept_through_tmp(paths_the_jobs_need())
     assert "/tmp/ci-venv" in kept and "/tmp/ci-clone" in kept
+
+
+def _keep_paths_function() -> str:
+    """The guest init's keep_paths shell function, as written in tools/vcan_vm/init.sh."""
+    text = (Path(vm.__file__).parent / "init.sh").read_text()
+    start = text.index("keep_paths() {")
+    return text[start:text.index("\n}\n", start) + 3]
+
+
+def test_the_guest_binds_each_kept_path_aside_and_back(tmp_path):
+    # The init script's own function, with mount, mkdir and die standing in as echoes.
+    script = (
+        'mount() { echo mount "$@"; }\nmkdir() { echo mkdir "$@"; }\ndie() { echo "die $*"; exit 1; }\n'
+        + _keep_paths_function()
+        + 'KEEP_PATHS="/tmp/ci venv\n/tmp/clone*"\nkeep_paths save\necho ---\nkeep_paths restore\n'
+    )
+    done = subprocess.run(["sh", "-c", script], capture_output=True, text=True, timeout=30)
+    assert done.returncode == 0, done.stderr
+    assert done.stdout.splitlines() == [
+        "mkdir -p /keep/1", "mount --bind /host/tmp/ci venv /keep/1",
+        "mkdir -p /keep/2", "mount --bind /host/tmp/clone* /keep/2",
+        "---",
+        "mkdir -p /host/tmp/ci venv", "mount --bind /keep/1 /host/tmp/ci venv",
+        "mkdir -p /host/tmp/clone*", "mount --bind /keep/2 /host/tmp/clone*",
+    ]
+
+
+def test_nothing_to_keep_binds_nothing():
+    script = 'mount() { echo mount "$@"; }\nmkdir() { echo mkdir "$@"; }\n' + _keep_paths_function() \
+        + 'KEEP_PATHS=""\nkeep_paths save\nkeep_paths restore\n'
+    done = subprocess.run(["sh", "-c", script], capture_output=True, text=True, timeout=30)
+    assert done.returncode == 0 and done.stdout == ""
