@@ -102,7 +102,8 @@ def emulate(link, use_pty, port, baud, pace, lockstep, terrain, scenario, suspen
                            can=can_config, model=model, model_description=model_description,
                            faults=faults)
     try:
-        stats = serve(config, options, announce=lambda text: click.echo(text))
+        # With --json, stdout is the JSON alone: the human lines go to stderr.
+        stats = serve(config, options, announce=lambda text: click.echo(text, err=as_json))
     except EmulatorError as exc:
         raise click.ClickException(str(exc)) from None
     if as_json:
