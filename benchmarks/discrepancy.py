@@ -1,12 +1,21 @@
-"""Benchmark of the discrepancy workflow: how long a whole-library run takes.
+"""Benchmark of the discrepancy workflow: how long a whole-library run takes, or the
+self-test's confusion matrices.
 
-    python benchmarks/discrepancy.py [--points N] [--selftest] [--json]
+    python benchmarks/discrepancy.py [--points N] [--json]
+    python benchmarks/discrepancy.py --selftest [--seeds S] [--clean-seeds C]
+        [--first-seed K] [--design NAME ...] [--workers W] [--json]
+    python benchmarks/discrepancy.py --selftest --sweep NAME[=V1,V2,...] [...]
 
-Times ``run_discrepancy`` (every library effect, cross-validation, up to two rounds) on a
-synthetic test-bed campaign of about N points with three channels and a grouser hidden in
-it, the README's real-data examples through the command line (report and plots
-included), and optionally the self-test's confusion matrix. The issue's budget is 30 s
-for 100 points; the script says whether it is met.
+Without ``--selftest`` it times ``run_discrepancy`` (every library effect,
+cross-validation, up to two rounds) on a synthetic test-bed campaign of about N points
+with three channels and a grouser hidden in it, and the README's real-data examples
+through the command line (report and plots included); the issue's budget is 30 s for 100
+points. With ``--selftest`` it runs only the self-test (:mod:`rover_hil.discrepancy.selftest`:
+every design, every effect hidden, clean runs), printing progress as it goes, then the
+confusion matrix of each design and the total time against the 3-minute budget.
+``--sweep`` runs the self-test at several values of one threshold of
+``rover_hil.discrepancy.settings.Settings`` (default: 0.6×, 1× and 1.4× its default) and
+prints how false names, misses and right names move.
 
 Run by hand; the tests never assert on timings.
 """
@@ -16,6 +25,7 @@ from __future__ import annotations
 import argparse
 import json
 import platform
+import sys
 import tempfile
 import time
 from pathlib import Path
@@ -32,6 +42,7 @@ REPO = Path(__file__).resolve().parents[1]
 PAPER = REPO / "rover_hil" / "data" / "yoshida-dp-vs-slip.csv"
 CMU = REPO.parent / "shared" / "data" / "cmu-singlewheel" / "cmu_k10mini_singlewheel.csv"
 BUDGET_S = 30.0
+SELFTEST_BUDGET_S = 180.0
 
 
 def synthetic(points: int, seed: int = 7) -> tuple[float, dict]:
@@ -81,25 +92,91 @@ def examples() -> list[dict]:
     return out
 
 
+def _progress(stream):
+    start = time.perf_counter()
+
+    def show(done: int, total: int, text: str) -> None:
+        print(f"[{done:>4d}/{total} {100 * done / total:5.1f} % {time.perf_counter() - start:5.0f} s]"
+              f" {text}", file=stream, flush=True)
+    return show
+
+
+def _sweep_arg(text: str) -> tuple[str, list[float] | None]:
+    name, _, values = text.partition("=")
+    try:
+        return name.strip(), [float(v) for v in values.split(",")] if values else None
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"--sweep {text!r}: write NAME or NAME=V1,V2,...") \
+            from None
+
+
+def selftest(args) -> None:
+    from rover_hil.discrepancy.confusion import format_confusion
+    from rover_hil.discrepancy.selftest import format_sweep, run_selftest, sweep
+
+    common = {"designs": args.design, "seeds": args.seeds, "clean_seeds": args.clean_seeds,
+              "first_seed": args.first_seed, "workers": args.workers,
+              "progress": _progress(sys.stderr if args.json else sys.stdout)}
+    start = time.perf_counter()
+    try:
+        if args.sweep:
+            name, values = args.sweep
+            rows = sweep(name, values, **common)
+            elapsed = time.perf_counter() - start
+            if args.json:
+                print(json.dumps({"sweep": rows, "seconds": elapsed}, indent=1, default=str))
+            else:
+                print(format_sweep(rows))
+                print(f"sweep of {name} in {elapsed:.0f} s")
+            return
+        report = run_selftest(**common)
+    except ValueError as error:
+        raise SystemExit(f"error: {error}") from None
+    elapsed = time.perf_counter() - start
+    within = elapsed < SELFTEST_BUDGET_S
+    if args.json:
+        print(json.dumps({"machine": platform.processor() or platform.machine(),
+                          "python": platform.python_version(), "seconds": elapsed,
+                          "budget_s": SELFTEST_BUDGET_S, "within_budget": within,
+                          "runs": report["runs"], "workers": report["workers"],
+                          "false_names": report["false_names"],
+                          "clean_false_names": report["clean_false_names"],
+                          "confusion": report["confusion"], "cases": report["cases"]},
+                         indent=1, default=str))
+        return
+    print(format_confusion(report))
+    print(f"self-test: {report['runs']} workflow runs ({report['work_items']} pieces of work) "
+          f"in {elapsed:.0f} s on {report['workers']} processes "
+          f"({'within' if within else 'OVER'} the {SELFTEST_BUDGET_S:g} s budget); "
+          f"false names {report['false_names']}, on clean data {report['clean_false_names']}")
+
+
 def main_() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--points", type=int, default=100)
-    parser.add_argument("--selftest", action="store_true", help="also time the self-test")
+    parser.add_argument("--selftest", action="store_true",
+                        help="run the self-test (only) and print its confusion matrices")
+    parser.add_argument("--design", action="append", help="self-test design (repeatable; "
+                        "default all)")
+    parser.add_argument("--seeds", type=int, default=2, help="self-test seeds per effect")
+    parser.add_argument("--clean-seeds", type=int, default=3, help="self-test clean runs")
+    parser.add_argument("--first-seed", type=int, default=0)
+    parser.add_argument("--workers", type=int, default=None)
+    parser.add_argument("--sweep", type=_sweep_arg, metavar="NAME[=V1,V2,...]",
+                        help="with --selftest: run it at several values of a setting")
     parser.add_argument("--json", action="store_true")
     args = parser.parse_args()
+    if args.sweep and not args.selftest:
+        parser.error("--sweep needs --selftest")
+    if args.selftest:
+        selftest(args)
+        return
     elapsed, info = synthetic(args.points)
     report = {"machine": platform.processor() or platform.machine(),
               "python": platform.python_version(),
               "whole_library": {"seconds": elapsed, **info, "budget_s": BUDGET_S,
                                 "within_budget": elapsed < BUDGET_S},
               "examples": examples()}
-    if args.selftest:
-        from rover_hil.discrepancy.selftest import format_matrix, run_selftest
-
-        selftest = run_selftest()
-        report["selftest"] = {"seconds": selftest["seconds"], "cases": len(selftest["cases"]),
-                              "workers": selftest["workers"], "rates": selftest["rates"],
-                              "matrix": format_matrix(selftest)}
     if args.json:
         print(json.dumps(report, indent=1))
         return
@@ -110,11 +187,6 @@ def main_() -> None:
     for e in report["examples"]:
         print(f"  {e['example']}: {e['seconds']:.1f} s" +
               (f", verdict {e['verdict']}" if "verdict" in e else ""))
-    if "selftest" in report:
-        s = report["selftest"]
-        print(f"self-test: {s['cases']} cases in {s['seconds']:.0f} s on {s['workers']} "
-              "processes")
-        print(s["matrix"])
 
 
 if __name__ == "__main__":

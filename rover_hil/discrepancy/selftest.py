@@ -1,168 +1,274 @@
-"""The workflow's self-test: data with a known effect hidden in it, the workflow sees only
-the data, and a confusion matrix counts what it named.
+"""The workflow's self-test: data with a known effect hidden in it, made on several data
+designs (:mod:`.designs`); the workflow sees only the data, and a confusion matrix per
+design counts what it named (:mod:`.confusion`).
 
-Cases: each library effect at a weak and a strong strength, no effect, and pairs of
-effects, each with several noise seeds (:mod:`.synthetic` makes the data). Whether a
-strength is *detectable* is a property of the data design, not of the workflow: the
-noise-free data with the effect are fitted by the baseline model, and the χ² left over
-(the non-centrality λ of the test the workflow has to make) must reach
-:data:`DETECTABLE_CHI2`. Only detectable cases count towards the required rate of correct
-names.
+Each design runs every library effect hidden (``seeds`` noise seeds each) and clean data
+(``clean_seeds``), through the workflow's public entry point with the default
+:class:`.settings.Settings` (or the given overrides, for a threshold sweep). Whether an
+effect is *detectable* in a design is a property of the design, not of the workflow: the
+noise-free data with the effect are fitted by the baseline model and the χ² left over,
+weighted by the design's true noise (the non-centrality λ of the test the workflow has
+to make), must reach :data:`.confusion.DETECTABLE_CHI2`. In the ``transfer`` design λ is
+that of the second run with its soil free, which undercounts what the carried soil adds.
+
+The work (workflow runs, the transfer design's reference calibrations, λ fits) is spread
+over up to two processes, longest first, and ``progress(done, total, text)`` is called as
+each piece finishes.
 """
 
 from __future__ import annotations
 
 import os
 import time
-from collections import Counter
-from concurrent.futures import ProcessPoolExecutor
-from dataclasses import dataclass
+from collections.abc import Callable
+from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
+from dataclasses import dataclass, fields, replace
 
+import numpy as np
+
+from rover_hil.wheel.effects import get_effect
 from rover_hil.wheel.model import WheelModel
 
 from .calibrate import FitProblem, calibrate
+from .confusion import DETECTABLE_CHI2, FALSE_NAME, classify, confusion, outcome_label
+from .designs import DESIGNS, Design
 from .parameters import default_soil_parameters, fit_parameter
-from .synthetic import NOMINAL_NOISE, make_dataset
-from .workflow import Settings, run_discrepancy
+from .settings import Settings
+from .workflow import run_discrepancy
 
-# Weak strengths sit near the edge of detectability with the synthetic design; strong
-# ones well beyond it.
-STRENGTHS = {
-    "grouser": (0.003, 0.01),
-    "slip_sinkage": (0.05, 0.3),
-    "bulldozing": (3e4, 1e5),
-    "exit_angle": (0.05, 0.2),
-    "dp_sensor_offset": (0.5, 1.5),
-    "sinkage_sensor_offset": (0.001, 0.003),
-    "torque_sensor_offset": (0.02, 0.06),
-}
-PAIRS = (
-    {"grouser": 0.01, "dp_sensor_offset": 1.0},
-    {"slip_sinkage": 0.2, "torque_sensor_offset": 0.05},
-    {"bulldozing": 1e5, "sinkage_sensor_offset": 0.003},
-)
-# λ of a 1-parameter test whose threshold is ΔBIC ≥ 10 (Δχ² ≥ 10 + ln N ≈ 14) is met
-# at least 9 times in 10 from λ ≈ 40; 60 leaves room for the noise estimate's own error.
-DETECTABLE_CHI2 = 60.0
+__all__ = ["DETECTABLE_CHI2", "Case", "plan", "run_cases", "run_selftest", "sweep"]
+
+Progress = Callable[[int, int, str], None]
+REFERENCE_SEED = 5000  # the transfer design's clean reference runs use other noise
 
 
 @dataclass(frozen=True)
 class Case:
+    design: str
     hidden: tuple[tuple[str, float], ...]
     seed: int
 
     @property
-    def label(self) -> str:
+    def truth(self) -> str:
         return "+".join(name for name, _ in self.hidden) or "none"
 
 
-def outcome_label(summary_effects: list[str], verdict: str) -> str:
-    if verdict == "named":
-        return "+".join(sorted(summary_effects))
-    return verdict
+def _settings(overrides: dict | None, **more) -> Settings:
+    return replace(Settings(), **{**(overrides or {}), **more})
 
 
-def run_case(case: Case) -> dict:
-    dataset = make_dataset(dict(case.hidden), seed=case.seed)
+def reference_model(design_name: str, carried: tuple[tuple[str, float], ...], seed: int,
+                    overrides: dict | None = None) -> WheelModel:
+    """The transfer design's starting model: the workflow's model calibrated on a run of
+    the reference design with the ``carried`` effects (what a researcher carries to the
+    next run on the same soil and rig)."""
+    reference = DESIGNS[design_name].reference
+    data = reference.dataset(dict(carried), seed=REFERENCE_SEED + seed)
+    return run_discrepancy(data, reference.start, settings=_settings(overrides)).final_model
+
+
+def _reference_key(case: Case) -> tuple | None:
+    design = DESIGNS[case.design]
+    if design.reference is None:
+        return None
+    return ("reference", case.design, tuple(design.carried(dict(case.hidden)).items()),
+            case.seed)
+
+
+def run_case(case: Case, overrides: dict | None = None,
+             reference: WheelModel | None = None) -> dict:
+    design = DESIGNS[case.design]
+    dataset = design.dataset(dict(case.hidden), seed=case.seed)
     start = time.perf_counter()
-    result = run_discrepancy(dataset, WheelModel(), settings=Settings())
-    named = [c.name for c in result.accepted]
+    if design.reference is not None:
+        result = run_discrepancy(dataset, reference, settings=_settings(overrides,
+                                                                        soil_mode="prior"))
+        # The chain's answer: what the first run named and carried, and what this adds.
+        named = [n for n, _ in reference.effects] + [c.name for c in result.accepted]
+    else:
+        result = run_discrepancy(dataset, design.start, settings=_settings(overrides))
+        named = [c.name for c in result.accepted]
+    hidden = dict(case.hidden)
     return {
-        "hidden": dict(case.hidden), "label": case.label, "seed": case.seed,
-        "verdict": result.verdict, "named": named,
+        "design": case.design, "hidden": hidden, "truth": case.truth, "seed": case.seed,
+        "n_points": dataset.n_points, "verdict": result.verdict, "named": named,
+        "added": [c.name for c in result.accepted],
         "values": {c.name: c.value for c in result.accepted},
         "outcome": outcome_label(named, result.verdict),
+        "class": classify(hidden, named, result.verdict),
         "seconds": time.perf_counter() - start,
     }
 
 
-def detectability(hidden: dict[str, float]) -> float:
-    """χ² the calibrated baseline leaves on noise-free data with ``hidden`` in it."""
-    clean = make_dataset(hidden, noise={c: 0.0 for c in NOMINAL_NOISE})
+def detectability(design_name: str, hidden: tuple[tuple[str, float], ...]) -> float:
+    """χ² that the baseline calibrated on the noise-free data with ``hidden`` in it leaves,
+    weighted by the design's true noise; 0 when no measured channel sees the effect."""
+    design = DESIGNS[design_name]
+    if not any(set(get_effect(n).channels) & set(design.channels) for n, _ in hidden):
+        return 0.0
+    clean = design.dataset(dict(hidden), noiseless=True)
     names = default_soil_parameters(clean.measured_channels)
-    problem = FitProblem(clean, WheelModel(), tuple(fit_parameter(n) for n in names),
-                         dict(NOMINAL_NOISE))
-    return calibrate(problem, starts=6).chi2
+    parameters = tuple(fit_parameter(n) for n in names)
+    # Per-point σ (an array per channel), so that noise growing with slip weighs as it is.
+    problem = FitProblem(clean, design.start, parameters, design.sigma())
+    # The true soil is next to the optimum, the workflow's start is where it begins.
+    starts = [problem.internal(design.truth()), problem.internal(design.start)]
+    return float(calibrate(problem, starts=starts).chi2)
 
 
-def cases(seeds: int = 5, none_seeds: int = 10, pair_seeds: int = 3) -> list[Case]:
-    out = [Case((), seed) for seed in range(none_seeds)]
-    for name, strengths in STRENGTHS.items():
-        for value in strengths:
-            out += [Case(((name, value),), 100 + seed) for seed in range(seeds)]
-    for pair in PAIRS:
-        out += [Case(tuple(pair.items()), 200 + seed) for seed in range(pair_seeds)]
+def plan(designs: list[str], seeds: int, clean_seeds: int, first_seed: int = 0) -> list[Case]:
+    out = []
+    for name in designs:
+        out += [Case(name, (), first_seed + s) for s in range(clean_seeds)]
+        for hidden in DESIGNS[name].hidden_cases():
+            n = seeds if len(hidden) == 1 else 1
+            out += [Case(name, tuple(hidden.items()), first_seed + s) for s in range(n)]
     return out
 
 
-def run_selftest(seeds: int = 5, none_seeds: int = 10, pair_seeds: int = 3,
-                 workers: int | None = None) -> dict:
-    """Every case, the confusion matrix, and per-effect rates of correct names."""
+def _cost(design: Design) -> float:
+    """Rough relative cost of a run, to start the longest first."""
+    n = design.points(0)[0].size
+    return n * (1.0 + 0.5 * len(design.channels)) * (2.0 if design.reference else 1.0)
+
+
+def _tasks(cases: list[Case], overrides: dict | None):
+    """(key, function, arguments, depends-on key) for every piece of work."""
+    tasks = []
+    references = sorted({_reference_key(c) for c in cases} - {None})
+    for key in references:
+        tasks.append((key, reference_model, (*key[1:], overrides), None))
+    singles = sorted({(c.design, c.hidden) for c in cases if len(c.hidden) == 1})
+    for design, hidden in singles:
+        tasks.append((("lambda", design, hidden), detectability, (design, hidden), None))
+    ordered = sorted(cases, key=lambda c: -_cost(DESIGNS[c.design]))
+    for case in ordered:
+        tasks.append((("case", case), run_case, (case, overrides), _reference_key(case)))
+    return tasks
+
+
+def _describe(key, value) -> str:
+    if key[0] == "case":
+        case = key[1]
+        return f"{case.design}, {case.truth}, seed {case.seed}: {value['outcome']}"
+    if key[0] == "lambda":
+        return f"{key[1]}, {key[2][0][0]}: λ = {value:.0f}"
+    carried = "+".join(n for n, _ in key[2]) or "clean"
+    return (f"{key[1]}, seed {key[3]}: first run ({carried}) named "
+            f"{'+'.join(n for n, _ in value.effects) or 'nothing'}")
+
+
+def _execute(tasks, workers: int, progress: Progress | None) -> dict:
+    total = len(tasks)
+    done: dict = {}
+
+    def report(key, value):
+        done[key] = value
+        if progress is not None:
+            progress(len(done), total, _describe(key, value))
+
+    def arguments(args, dep):
+        return args if dep is None else (*args, done[dep])
+
+    if workers <= 1:
+        for key, fn, args, dep in tasks:
+            report(key, fn(*arguments(args, dep)))
+        return done
+    waiting = [t for t in tasks if t[3] is not None]
+    with ProcessPoolExecutor(max_workers=workers) as pool:
+        running = {pool.submit(fn, *args): key for key, fn, args, dep in tasks if dep is None}
+        while running:
+            finished, _ = wait(running, return_when=FIRST_COMPLETED)
+            for future in finished:
+                report(running.pop(future), future.result())
+            ready = [t for t in waiting if t[3] in done]
+            waiting = [t for t in waiting if t[3] not in done]
+            for key, fn, args, dep in ready:
+                running[pool.submit(fn, *arguments(args, dep))] = key
+    return done
+
+
+def run_selftest(designs: list[str] | None = None, seeds: int = 2, clean_seeds: int = 3,
+                 first_seed: int = 0, workers: int | None = None,
+                 progress: Progress | None = None, overrides: dict | None = None) -> dict:
+    """Every design's runs, their confusion matrices and counts (:func:`.confusion.confusion`).
+
+    ``designs`` default to all of :data:`.designs.DESIGNS`; ``seeds`` per hidden effect,
+    ``clean_seeds`` clean runs, seeds counted from ``first_seed``; ``overrides`` replace
+    fields of the default :class:`Settings` (for a threshold sweep)."""
+    designs = list(designs or DESIGNS)
+    unknown = [d for d in designs if d not in DESIGNS]
+    if unknown:
+        raise ValueError(f"unknown self-test design(s) {', '.join(unknown)}; designs: "
+                         f"{', '.join(DESIGNS)}")
+    return run_cases(plan(designs, seeds, clean_seeds, first_seed), workers, progress,
+                     overrides)
+
+
+def run_cases(cases: list[Case], workers: int | None = None, progress: Progress | None = None,
+              overrides: dict | None = None) -> dict:
+    """:func:`run_selftest` on the given cases (see :func:`plan`)."""
     start = time.perf_counter()
-    all_cases = cases(seeds, none_seeds, pair_seeds)
+    _check_overrides(overrides)
     workers = workers or min(2, os.cpu_count() or 1)
-    strengths = sorted({c.hidden for c in all_cases if len(c.hidden) == 1})
-    if workers > 1:
-        with ProcessPoolExecutor(max_workers=workers) as pool:
-            results = list(pool.map(run_case, all_cases, chunksize=2))
-            lambdas = dict(zip(strengths, pool.map(detectability,
-                                                   [dict(h) for h in strengths]), strict=True))
-    else:
-        results = [run_case(c) for c in all_cases]
-        lambdas = {h: detectability(dict(h)) for h in strengths}
-    for r in results:
-        key = tuple(r["hidden"].items())
-        r["detectability_chi2"] = lambdas.get(key)
-        r["detectable"] = None if key not in lambdas else lambdas[key] >= DETECTABLE_CHI2
-    matrix: dict[str, Counter] = {}
-    for r in results:
-        row = r["label"] if len(r["hidden"]) != 1 else (
-            f"{r['label']}={next(iter(r['hidden'].values())):g}")
-        matrix.setdefault(row, Counter())[r["outcome"]] += 1
-    rates = {}
-    for name in STRENGTHS:
-        relevant = [r for r in results if list(r["hidden"]) == [name] and r["detectable"]]
-        correct = sum(r["outcome"] == name for r in relevant)
-        rates[name] = {"correct": correct, "detectable_cases": len(relevant),
-                       "rate": correct / len(relevant) if relevant else None}
-    none_cases = [r for r in results if not r["hidden"]]
+    done = _execute(_tasks(cases, overrides), workers, progress)
+    results = [done[("case", c)] for c in cases]
+    for r, c in zip(results, cases, strict=True):
+        lam = done.get(("lambda", c.design, c.hidden))
+        r["detectability_chi2"] = lam
+        r["detectable"] = None if lam is None else bool(lam >= DETECTABLE_CHI2)
+    designs = list(dict.fromkeys(c.design for c in cases))
     return {
         "cases": results,
-        "matrix": {row: dict(counts) for row, counts in matrix.items()},
-        "rates": rates,
-        "none_added": sum(bool(r["named"]) for r in none_cases),
-        "none_cases": len(none_cases),
-        "detectability": {f"{h[0][0]}={h[0][1]:g}": lam for h, lam in lambdas.items()},
+        "confusion": confusion(results),
+        "descriptions": {d: DESIGNS[d].description for d in designs},
+        "false_names": sum(r["class"] == FALSE_NAME for r in results),
+        "clean_false_names": sum(r["class"] == FALSE_NAME for r in results if not r["hidden"]),
+        "runs": len(results),
+        "work_items": len(done),
         "seconds": time.perf_counter() - start,
+        "run_seconds": float(np.sum([r["seconds"] for r in results])),
         "workers": workers,
+        "settings": overrides or {},
     }
 
 
-_SHORT = {"grouser": "grou", "slip_sinkage": "slsk", "bulldozing": "bull",
-          "exit_angle": "exit", "dp_sensor_offset": "dpo", "sinkage_sensor_offset": "sko",
-          "torque_sensor_offset": "tqo", "none": "none", "unexplained": "unexp",
-          "ambiguous": "ambig"}
+def _check_overrides(overrides: dict | None) -> None:
+    known = {f.name for f in fields(Settings)}
+    bad = sorted(set(overrides or {}) - known)
+    if bad:
+        raise ValueError(f"unknown setting(s) {', '.join(bad)}; settings: {', '.join(sorted(known))}")
 
 
-def _short(label: str) -> str:
-    return "+".join(_SHORT.get(part, part) for part in label.split("+"))
+def sweep(name: str, values: list[float] | None = None, **kwargs) -> list[dict]:
+    """The self-test at several values of one threshold of :class:`Settings` (default:
+    its default value and 0.6× and 1.4× it): per value, false names, misses and right
+    names over all designs, and the per-design summaries."""
+    _check_overrides({name: None})
+    default = getattr(Settings(), name)
+    values = values or [0.6 * default, default, 1.4 * default]
+    base = kwargs.pop("overrides", None) or {}
+    out = []
+    for value in values:
+        report = run_selftest(overrides={**base, name: value}, **kwargs)
+        summaries = {d: b["summary"] for d, b in report["confusion"].items()}
+        out.append({
+            "setting": name, "value": value, "default": value == default,
+            "false_names": report["false_names"],
+            "clean_false_names": report["clean_false_names"],
+            "right_detectable": sum(s["right_detectable"] for s in summaries.values()),
+            "detectable_runs": sum(s["detectable_runs"] for s in summaries.values()),
+            "misses": sum(s["misses"] for s in summaries.values()),
+            "designs": summaries, "seconds": report["seconds"],
+        })
+    return out
 
 
-def format_matrix(report: dict) -> str:
-    """The confusion matrix as a text table: hidden effect (rows) × outcome (columns),
-    with short column names and a legend."""
-    columns = sorted({o for counts in report["matrix"].values() for o in counts},
-                     key=lambda o: (o.count("+"), o))
-    width = max(5, *(len(_short(c)) for c in columns))
-    rows = list(report["matrix"])
-    row_width = max(len(r) for r in rows) + 2
-    lines = [" " * row_width + " ".join(f"{_short(c):>{width}}" for c in columns)]
-    for row in rows:
-        lam = report["detectability"].get(row)
-        below = "" if lam is None or lam >= DETECTABLE_CHI2 else ", below detectable"
-        tag = "" if lam is None else f"  (λ = {lam:.0f}{below})"
-        lines.append(f"{row:<{row_width}}" + " ".join(
-            f"{report['matrix'][row].get(c, 0) or '.':>{width}}" for c in columns) + tag)
-    used = sorted({part for c in columns for part in c.split("+")})
-    lines.append("columns: " + ", ".join(f"{_SHORT.get(u, u)} = {u}" for u in used))
+def format_sweep(rows: list[dict]) -> str:
+    lines = [f"{rows[0]['setting']:>18s}  false names (clean)  right/detectable  misses"]
+    for r in rows:
+        mark = " (default)" if r["default"] else ""
+        lines.append(f"{r['value']:>18.4g}  {r['false_names']:>5d} ({r['clean_false_names']:>3d})"
+                     f"         {r['right_detectable']:>4d}/{r['detectable_runs']:<4d}"
+                     f"      {r['misses']:>4d}{mark}")
     return "\n".join(lines)
