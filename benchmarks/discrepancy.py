@@ -3,7 +3,7 @@ self-test's confusion matrices.
 
     python benchmarks/discrepancy.py [--points N] [--json]
     python benchmarks/discrepancy.py --selftest [--seeds S] [--clean-seeds C]
-        [--first-seed K] [--design NAME ...] [--workers W] [--json]
+        [--first-seed K] [--design NAME ...] [--strength-scale F] [--workers W] [--json]
     python benchmarks/discrepancy.py --selftest --sweep NAME[=V1,V2,...] [...]
 
 Without ``--selftest`` it times ``run_discrepancy`` (every library effect,
@@ -24,7 +24,9 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import platform
+import resource
 import sys
 import tempfile
 import time
@@ -101,6 +103,14 @@ def _progress(stream):
     return show
 
 
+def _cpu_seconds() -> float:
+    """CPU time of this process and its finished workers: what the work cost, whatever
+    else the machine was running."""
+    own, children = resource.getrusage(resource.RUSAGE_SELF), \
+        resource.getrusage(resource.RUSAGE_CHILDREN)
+    return own.ru_utime + own.ru_stime + children.ru_utime + children.ru_stime
+
+
 def _sweep_arg(text: str) -> tuple[str, list[float] | None]:
     name, _, values = text.partition("=")
     try:
@@ -116,8 +126,10 @@ def selftest(args) -> None:
 
     common = {"designs": args.design, "seeds": args.seeds, "clean_seeds": args.clean_seeds,
               "first_seed": args.first_seed, "workers": args.workers,
+              "strength_scale": args.strength_scale,
               "progress": _progress(sys.stderr if args.json else sys.stdout)}
     start = time.perf_counter()
+    load_before = os.getloadavg()[0]
     try:
         if args.sweep:
             name, values = args.sweep
@@ -133,11 +145,13 @@ def selftest(args) -> None:
     except ValueError as error:
         raise SystemExit(f"error: {error}") from None
     elapsed = time.perf_counter() - start
+    cpu = _cpu_seconds()
     within = elapsed < SELFTEST_BUDGET_S
     if args.json:
         print(json.dumps({"machine": platform.processor() or platform.machine(),
                           "python": platform.python_version(), "seconds": elapsed,
                           "budget_s": SELFTEST_BUDGET_S, "within_budget": within,
+                          "cpu_s": cpu, "load_average_before": load_before,
                           "runs": report["runs"], "workers": report["workers"],
                           "false_names": report["false_names"],
                           "clean_false_names": report["clean_false_names"],
@@ -146,8 +160,9 @@ def selftest(args) -> None:
         return
     print(format_confusion(report))
     print(f"self-test: {report['runs']} workflow runs ({report['work_items']} pieces of work) "
-          f"in {elapsed:.0f} s on {report['workers']} processes "
-          f"({'within' if within else 'OVER'} the {SELFTEST_BUDGET_S:g} s budget); "
+          f"in {elapsed:.0f} s on {report['workers']} processes, {cpu:.0f} CPU s "
+          f"({'within' if within else 'OVER'} the {SELFTEST_BUDGET_S:g} s budget; load "
+          f"average {load_before:.1f} at the start, {os.getloadavg()[0]:.1f} at the end); "
           f"false names {report['false_names']}, on clean data {report['clean_false_names']}")
 
 
@@ -162,6 +177,8 @@ def main_() -> None:
     parser.add_argument("--clean-seeds", type=int, default=3, help="self-test clean runs")
     parser.add_argument("--first-seed", type=int, default=0)
     parser.add_argument("--workers", type=int, default=None)
+    parser.add_argument("--strength-scale", type=float, default=1.0,
+                        help="self-test: every hidden strength times this")
     parser.add_argument("--sweep", type=_sweep_arg, metavar="NAME[=V1,V2,...]",
                         help="with --selftest: run it at several values of a setting")
     parser.add_argument("--json", action="store_true")

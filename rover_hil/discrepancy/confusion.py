@@ -112,9 +112,10 @@ def format_design(name: str, block: dict, description: str = "") -> str:
             f"  false names {s['false_names']} (on clean data {s['clean_false_names']} of "
             f"{s['clean_runs']}, wrong effect {s['wrong_names']} of {s['effect_runs']}); "
             f"clean data answered none {s['clean_none']} of {s['clean_runs']}; "
-            f"misses {s['misses']}; right {s['right']} of {s['effect_runs']}"
+            + (f"misses {s['misses']}; right {s['right']} of {s['effect_runs']}"
+               if s["effect_runs"] else "no effect hidden")
             + (f", {s['right_detectable']} of {s['detectable_runs']} detectable "
-               f"({100 * rate:.0f} %)" if rate is not None else ", none detectable")]
+               f"({100 * rate:.0f} %)" if rate is not None else "")]
     columns = block["columns"]
     width = max(5, *(len(_short(c)) for c in columns))
     rows = list(block["matrix"])

@@ -116,13 +116,22 @@ def detectability(design_name: str, hidden: tuple[tuple[str, float], ...]) -> fl
     return float(calibrate(problem, starts=starts).chi2)
 
 
-def plan(designs: list[str], seeds: int, clean_seeds: int, first_seed: int = 0) -> list[Case]:
+def plan(designs: list[str], seeds: int, clean_seeds: int, first_seed: int = 0,
+         strength_scale: float = 1.0) -> list[Case]:
+    """Per design: ``clean_seeds`` clean runs, ``seeds`` runs of each effect alone and one
+    of each of the design's pairs (none if ``seeds`` is 0), every strength times
+    ``strength_scale`` (below 1, to put effects near the edge of detectability)."""
+    unknown = [d for d in designs if d not in DESIGNS]
+    if unknown:
+        raise ValueError(f"unknown self-test design(s) {', '.join(unknown)}; designs: "
+                         f"{', '.join(DESIGNS)}")
     out = []
     for name in designs:
         out += [Case(name, (), first_seed + s) for s in range(clean_seeds)]
         for hidden in DESIGNS[name].hidden_cases():
-            n = seeds if len(hidden) == 1 else 1
-            out += [Case(name, tuple(hidden.items()), first_seed + s) for s in range(n)]
+            n = seeds if len(hidden) == 1 else min(seeds, 1)
+            scaled = tuple((k, float(f"{v * strength_scale:.6g}")) for k, v in hidden.items())
+            out += [Case(name, scaled, first_seed + s) for s in range(n)]
     return out
 
 
@@ -190,28 +199,28 @@ def _execute(tasks, workers: int, progress: Progress | None) -> dict:
 
 def run_selftest(designs: list[str] | None = None, seeds: int = 2, clean_seeds: int = 3,
                  first_seed: int = 0, workers: int | None = None,
-                 progress: Progress | None = None, overrides: dict | None = None) -> dict:
+                 progress: Progress | None = None, overrides: dict | None = None,
+                 strength_scale: float = 1.0) -> dict:
     """Every design's runs, their confusion matrices and counts (:func:`.confusion.confusion`).
 
     ``designs`` default to all of :data:`.designs.DESIGNS`; ``seeds`` per hidden effect,
     ``clean_seeds`` clean runs, seeds counted from ``first_seed``; ``overrides`` replace
     fields of the default :class:`Settings` (for a threshold sweep)."""
     designs = list(designs or DESIGNS)
-    unknown = [d for d in designs if d not in DESIGNS]
-    if unknown:
-        raise ValueError(f"unknown self-test design(s) {', '.join(unknown)}; designs: "
-                         f"{', '.join(DESIGNS)}")
-    return run_cases(plan(designs, seeds, clean_seeds, first_seed), workers, progress,
-                     overrides)
+    return run_cases(plan(designs, seeds, clean_seeds, first_seed, strength_scale), workers,
+                     progress, overrides)
 
 
 def run_cases(cases: list[Case], workers: int | None = None, progress: Progress | None = None,
-              overrides: dict | None = None) -> dict:
-    """:func:`run_selftest` on the given cases (see :func:`plan`)."""
+              overrides: dict | None = None, detectabilities: dict | None = None) -> dict:
+    """:func:`run_selftest` on the given cases (see :func:`plan`). ``detectabilities``
+    (a report's own, which no setting changes) are reused instead of refitted."""
     start = time.perf_counter()
     _check_overrides(overrides)
     workers = workers or min(2, os.cpu_count() or 1)
-    done = _execute(_tasks(cases, overrides), workers, progress)
+    known = dict(detectabilities or {})
+    tasks = [t for t in _tasks(cases, overrides) if t[0] not in known]
+    done = {**known, **_execute(tasks, workers, progress)}
     results = [done[("case", c)] for c in cases]
     for r, c in zip(results, cases, strict=True):
         lam = done.get(("lambda", c.design, c.hidden))
@@ -225,7 +234,8 @@ def run_cases(cases: list[Case], workers: int | None = None, progress: Progress 
         "false_names": sum(r["class"] == FALSE_NAME for r in results),
         "clean_false_names": sum(r["class"] == FALSE_NAME for r in results if not r["hidden"]),
         "runs": len(results),
-        "work_items": len(done),
+        "work_items": len(tasks),
+        "detectabilities": {k: v for k, v in done.items() if k[0] == "lambda"},
         "seconds": time.perf_counter() - start,
         "run_seconds": float(np.sum([r["seconds"] for r in results])),
         "workers": workers,
@@ -248,9 +258,15 @@ def sweep(name: str, values: list[float] | None = None, **kwargs) -> list[dict]:
     default = getattr(Settings(), name)
     values = values or [0.6 * default, default, 1.4 * default]
     base = kwargs.pop("overrides", None) or {}
+    designs = list(kwargs.pop("designs", None) or DESIGNS)
+    cases = plan(designs, kwargs.pop("seeds", 2), kwargs.pop("clean_seeds", 3),
+                 kwargs.pop("first_seed", 0), kwargs.pop("strength_scale", 1.0))
     out = []
+    known = None
     for value in values:
-        report = run_selftest(overrides={**base, name: value}, **kwargs)
+        report = run_cases(cases, overrides={**base, name: value}, detectabilities=known,
+                           **kwargs)
+        known = report["detectabilities"]
         summaries = {d: b["summary"] for d, b in report["confusion"].items()}
         out.append({
             "setting": name, "value": value, "default": value == default,
@@ -259,16 +275,19 @@ def sweep(name: str, values: list[float] | None = None, **kwargs) -> list[dict]:
             "right_detectable": sum(s["right_detectable"] for s in summaries.values()),
             "detectable_runs": sum(s["detectable_runs"] for s in summaries.values()),
             "misses": sum(s["misses"] for s in summaries.values()),
+            "right": sum(s["right"] for s in summaries.values()),
+            "effect_runs": sum(s["effect_runs"] for s in summaries.values()),
             "designs": summaries, "seconds": report["seconds"],
         })
     return out
 
 
 def format_sweep(rows: list[dict]) -> str:
-    lines = [f"{rows[0]['setting']:>18s}  false names (clean)  right/detectable  misses"]
+    lines = [f"{rows[0]['setting']:>18s}  false names (on clean)  right/detectable  "
+             "right/all  misses"]
     for r in rows:
         mark = " (default)" if r["default"] else ""
-        lines.append(f"{r['value']:>18.4g}  {r['false_names']:>5d} ({r['clean_false_names']:>3d})"
-                     f"         {r['right_detectable']:>4d}/{r['detectable_runs']:<4d}"
-                     f"      {r['misses']:>4d}{mark}")
+        lines.append(f"{r['value']:>18.4g}  {r['false_names']:>11d} ({r['clean_false_names']:>3d})"
+                     f"  {r['right_detectable']:>10d}/{r['detectable_runs']:<4d}"
+                     f"  {r['right']:>4d}/{r['effect_runs']:<4d}  {r['misses']:>6d}{mark}")
     return "\n".join(lines)

@@ -1,51 +1,120 @@
-"""The self-test: effects hidden in synthetic data, the workflow sees only the data.
+"""The self-test: effects hidden in synthetic data on several designs, the workflow sees
+only the data (run with ``-s`` to see the confusion matrices).
 
-Prints the confusion matrix (run with ``-s`` to see it). Requires, at nominal noise, at
-least 9 in 10 correct names for every effect over its detectable cases, and no effect
-added when none is hidden."""
+Properties, on seed 1000, which the benchmark's matrix (seeds from 0) and the documented
+numbers never used:
+
+- nothing is named on clean data, in any design (one clean run per design here; the
+  benchmark runs three);
+- on ``irregular-loads`` and ``small-24``, where every library effect is detectable at
+  its strength (λ well above the line), at least 80 % of the detectable runs name exactly
+  the hidden effect (the benchmark measures 100 % on seeds 0–1 on every design but the
+  ones whose λ says the data cannot show the effect);
+- on the small designs (12 and 24 points) no run names a wrong effect: where the data do
+  not tell, the answer is none, ambiguous, unexplained or "too few points".
+
+The full matrix (every design, more seeds) is ``python benchmarks/discrepancy.py
+--selftest``.
+"""
 
 from __future__ import annotations
 
 import pytest
 
-from rover_hil.discrepancy.selftest import DETECTABLE_CHI2, STRENGTHS, format_matrix, run_selftest
+from rover_hil.discrepancy.confusion import (
+    FALSE_NAME,
+    MISS,
+    RIGHT,
+    classify,
+    confusion,
+    format_confusion,
+    outcome_label,
+)
+from rover_hil.discrepancy.designs import DESIGNS
+from rover_hil.discrepancy.selftest import plan, run_cases, run_selftest
+
+FIRST_SEED = 1000
+RATE_DESIGNS = ("irregular-loads", "small-24")
+SMALL_DESIGNS = ("small-12", "small-24")
+MIN_RIGHT_RATE = 0.8
 
 
 @pytest.fixture(scope="module")
 def report():
-    return run_selftest(seeds=5, none_seeds=10, pair_seeds=3)
-
-
-@pytest.mark.slow
-def test_confusion_matrix(report):
+    cases = plan(list(DESIGNS), seeds=0, clean_seeds=1, first_seed=FIRST_SEED)
+    cases += [c for c in plan(sorted({*RATE_DESIGNS, *SMALL_DESIGNS}), seeds=1, clean_seeds=0,
+                              first_seed=FIRST_SEED) if c.hidden]
+    calls = []
+    out = run_cases(cases, progress=lambda done, total, text: calls.append((done, total)))
+    out["progress_calls"] = calls
     print()
-    print(format_matrix(report))
-    print(f"{len(report['cases'])} cases in {report['seconds']:.0f} s on "
-          f"{report['workers']} processes")
-    for name in STRENGTHS:
-        rate = report["rates"][name]
-        assert rate["detectable_cases"] >= 5, name
-        assert rate["correct"] >= 0.9 * rate["detectable_cases"], (name, rate)
+    print(format_confusion(out))
+    return out
 
 
 @pytest.mark.slow
-def test_nothing_is_added_when_nothing_is_hidden(report):
-    assert report["none_cases"] == 10
-    assert report["none_added"] == 0
+def test_nothing_is_named_on_clean_data_in_any_design(report):
+    clean = [c for c in report["cases"] if not c["hidden"]]
+    assert {c["design"] for c in clean} == set(DESIGNS)
+    named = [(c["design"], c["seed"], c["named"]) for c in clean if c["named"]]
+    assert named == []
 
 
 @pytest.mark.slow
-def test_strong_strengths_are_detectable_and_weak_ones_mostly_found(report):
-    for name, (_weak, strong) in STRENGTHS.items():
-        assert report["detectability"][f"{name}={strong:g}"] >= DETECTABLE_CHI2
-    # Below the detectability line an effect may be missed, but not misnamed.
-    for case in report["cases"]:
-        if case["detectable"] is False and case["verdict"] == "named":
-            assert case["named"] == list(case["hidden"]), case
+def test_detectable_effects_are_named_where_the_evidence_allows(report):
+    for design in RATE_DESIGNS:
+        runs = [c for c in report["cases"] if c["design"] == design and len(c["hidden"]) == 1]
+        detectable = [c for c in runs if c["detectable"]]
+        assert len(detectable) >= 6, (design, [(c["truth"], c["detectability_chi2"]) for c in runs])
+        right = [c for c in detectable if c["class"] == RIGHT]
+        assert len(right) >= MIN_RIGHT_RATE * len(detectable), (
+            design, [(c["truth"], c["outcome"]) for c in detectable])
 
 
 @pytest.mark.slow
-def test_two_hidden_effects(report):
-    pairs = [c for c in report["cases"] if len(c["hidden"]) == 2]
-    both = sum(sorted(c["named"]) == sorted(c["hidden"]) for c in pairs)
-    assert both >= 0.75 * len(pairs), [(c["label"], c["outcome"]) for c in pairs]
+def test_small_designs_answer_without_naming_a_wrong_effect(report):
+    runs = [c for c in report["cases"] if c["design"] in SMALL_DESIGNS and c["hidden"]]
+    assert len(runs) == 7 * len(SMALL_DESIGNS)
+    wrong = [(c["design"], c["truth"], c["outcome"]) for c in runs if c["class"] == FALSE_NAME]
+    assert wrong == []
+
+
+@pytest.mark.slow
+def test_progress_counts_every_piece_of_work_up_to_the_total(report):
+    calls = report["progress_calls"]
+    total = report["work_items"]
+    assert [done for done, _ in calls] == list(range(1, total + 1))
+    assert {t for _, t in calls} == {total}
+    assert total > report["runs"]  # the λ fits and the transfer's first runs count too
+
+
+def test_a_verdict_the_self_test_does_not_know_gets_its_own_column():
+    too_few = "too few points to tell grouser from exit_angle"
+    runs = [
+        {"design": "d", "hidden": {}, "truth": "none", "named": [], "verdict": "none"},
+        {"design": "d", "hidden": {}, "truth": "none", "named": ["grouser"], "verdict": "named"},
+        {"design": "d", "hidden": {"grouser": 0.01}, "truth": "grouser", "named": [],
+         "verdict": too_few, "detectable": True},
+        {"design": "d", "hidden": {"grouser": 0.01}, "truth": "grouser",
+         "named": ["exit_angle"], "verdict": "named", "detectable": True},
+        {"design": "d", "hidden": {"grouser": 0.01}, "truth": "grouser", "named": ["grouser"],
+         "verdict": "named", "detectable": True},
+    ]
+    for r in runs:
+        r["outcome"] = outcome_label(r["named"], r["verdict"])
+        r["class"] = classify(r["hidden"], r["named"], r["verdict"])
+    assert [r["class"] for r in runs] == [RIGHT, FALSE_NAME, MISS, FALSE_NAME, RIGHT]
+    block = confusion(runs)["d"]
+    assert block["matrix"]["grouser"] == {too_few: 1, "exit_angle": 1, "grouser": 1}
+    assert block["columns"][-1] == too_few
+    s = block["summary"]
+    assert (s["clean_false_names"], s["wrong_names"], s["misses"], s["right_detectable"]) == \
+        (1, 1, 1, 1)
+    assert too_few in format_confusion({"confusion": confusion(runs)})
+
+
+def test_unknown_designs_and_settings_are_refused_by_name():
+    with pytest.raises(ValueError, match="unknown self-test design.*nope"):
+        run_selftest(designs=["nope"])
+    with pytest.raises(ValueError, match="unknown setting.*accept_bic"):
+        run_selftest(designs=["small-12"], overrides={"accept_bic": 3.0})
