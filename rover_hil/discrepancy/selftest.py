@@ -50,7 +50,11 @@ class Case:
 
     @property
     def truth(self) -> str:
-        return "+".join(name for name, _ in self.hidden) or "none"
+        """The hidden effects' names, each with its value when it is not the design's
+        own strength."""
+        own = DESIGNS[self.design].strengths
+        return "+".join(name if len(self.hidden) > 1 or own.get(name) == value
+                        else f"{name}={value:g}" for name, value in self.hidden) or "none"
 
 
 def _settings(overrides: dict | None, **more) -> Settings:

@@ -11,7 +11,11 @@ numbers never used:
   the hidden effect (the benchmark measures 100 % on seeds 0–1 on every design but the
   ones whose λ says the data cannot show the effect);
 - on the small designs (12 and 24 points) no run names a wrong effect: where the data do
-  not tell, the answer is none, ambiguous, unexplained or "too few points".
+  not tell, the answer is none, ambiguous, unexplained or "too few points"; also with the
+  strengths at 0.3× on 12 points, where most effects are below the detectable line (on
+  seed 0, which docs/selftest.md shows, the workflow does name a grouser for a torque
+  offset at λ = 6 there: this property is not yet one the workflow guarantees on every
+  seed).
 
 The full matrix (every design, more seeds) is ``python benchmarks/discrepancy.py
 --selftest``.
@@ -37,6 +41,7 @@ FIRST_SEED = 1000
 RATE_DESIGNS = ("irregular-loads", "small-24")
 SMALL_DESIGNS = ("small-12", "small-24")
 MIN_RIGHT_RATE = 0.8
+WEAK = 0.3
 
 
 @pytest.fixture(scope="module")
@@ -44,6 +49,8 @@ def report():
     cases = plan(list(DESIGNS), seeds=0, clean_seeds=1, first_seed=FIRST_SEED)
     cases += [c for c in plan(sorted({*RATE_DESIGNS, *SMALL_DESIGNS}), seeds=1, clean_seeds=0,
                               first_seed=FIRST_SEED) if c.hidden]
+    cases += plan(["small-12"], seeds=1, clean_seeds=0, first_seed=FIRST_SEED,
+                  strength_scale=WEAK)
     calls = []
     out = run_cases(cases, progress=lambda done, total, text: calls.append((done, total)))
     out["progress_calls"] = calls
@@ -74,7 +81,9 @@ def test_detectable_effects_are_named_where_the_evidence_allows(report):
 @pytest.mark.slow
 def test_small_designs_answer_without_naming_a_wrong_effect(report):
     runs = [c for c in report["cases"] if c["design"] in SMALL_DESIGNS and c["hidden"]]
-    assert len(runs) == 7 * len(SMALL_DESIGNS)
+    assert len(runs) == 7 * len(SMALL_DESIGNS) + 7
+    weak = [c for c in runs if not c["detectable"]]
+    assert len(weak) >= 5  # most of the weak ones are below the line: the case in point
     wrong = [(c["design"], c["truth"], c["outcome"]) for c in runs if c["class"] == FALSE_NAME]
     assert wrong == []
 
