@@ -1,5 +1,6 @@
-"""Benchmark of the discrepancy workflow: how long a whole-library run takes, or the
-self-test's confusion matrices.
+"""Benchmark of the discrepancy workflow: a whole-library run, or the self-test.
+
+How long a whole-library run takes, or the self-test's confusion matrices:
 
     python benchmarks/discrepancy.py [--points N] [--json]
     python benchmarks/discrepancy.py --selftest [--seeds S] [--clean-seeds C]

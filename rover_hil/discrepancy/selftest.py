@@ -260,6 +260,10 @@ def sweep(name: str, values: list[float] | None = None, **kwargs) -> list[dict]:
     names over all designs, and the per-design summaries."""
     _check_overrides({name: None})
     default = getattr(Settings(), name)
+    if not isinstance(default, (int, float)) or isinstance(default, bool):
+        raise ValueError(f"setting {name} is not a number threshold; sweep one of "
+                         + ", ".join(f.name for f in fields(Settings)
+                                     if type(getattr(Settings(), f.name)) in (int, float)))
     values = values or [0.6 * default, default, 1.4 * default]
     base = kwargs.pop("overrides", None) or {}
     designs = list(kwargs.pop("designs", None) or DESIGNS)
