@@ -106,7 +106,8 @@ def run_case(case: Case, overrides: dict | None = None,
 
 def detectability(design_name: str, hidden: tuple[tuple[str, float], ...]) -> float:
     """χ² that the baseline calibrated on the noise-free data with ``hidden`` in it leaves,
-    weighted by the design's true noise; 0 when no measured channel sees the effect."""
+    weighted by the design's true noise; 0 when no measured channel sees the effect. A
+    design whose points are drawn at random is judged on seed 0's points."""
     design = DESIGNS[design_name]
     if not any(set(get_effect(n).channels) & set(design.channels) for n, _ in hidden):
         return 0.0
