@@ -20,6 +20,7 @@ PACKAGES = ("protocol", "firmware_sim", "rover_hil")
 # Layer of a module, by the longest matching prefix of its dotted name.
 LAYERS = {
     "rover_hil.units": "units",
+    "rover_hil.checks": "units",  # checks on values read from files: imports nothing
     "protocol": "protocol",
     "rover_hil.link": "link",
     "rover_hil.wheel": "wheel",

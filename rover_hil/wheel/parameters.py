@@ -10,16 +10,12 @@ together with the unit it is read in (see ``ModelOptions.cohesion_unit``), becau
 from __future__ import annotations
 
 import math
-import sys
-from dataclasses import asdict, dataclass, fields, replace
+from dataclasses import asdict, dataclass, replace
 from pathlib import Path
 
-from .errors import ParameterError
+from rover_hil import checks
 
-if sys.version_info >= (3, 11):
-    import tomllib
-else:  # pragma: no cover
-    import tomli as tomllib
+from .errors import ParameterError
 
 
 @dataclass(frozen=True)
@@ -107,45 +103,85 @@ PAPER_DRY_SAND = ParameterSet(
 PARAMETER_SETS: dict[str, ParameterSet] = {PAPER_DRY_SAND.name: PAPER_DRY_SAND}
 
 
-def _check_positive(where: str, values: dict, names: tuple[str, ...]) -> None:
-    for name in names:
-        value = values.get(name)
-        if value is not None and not (isinstance(value, (int, float)) and value > 0):
-            raise ParameterError(f"{where}: '{name}' must be a positive number, got {value!r}")
+# What a reader accepts for each value, as (low, high) in its unit: wide enough for any
+# soil and wheel on record (Wong 2008, tables 2.3–2.5) and any fit the discrepancy
+# workflow returns, narrow enough that the kernel's outputs stay finite.
+SOIL_RANGES: dict[str, tuple[float, float]] = {
+    "cohesion": (0.0, 1e6),                     # in ModelOptions.cohesion_unit
+    "friction_angle_rad": (0.0, math.radians(80.0)),
+    "shear_deformation_m": (1e-6, 1.0),
+    "kc_N_m_n1": (-1e9, 1e9),                   # some clays fit a negative kc
+    "kphi_N_m_n2": (0.0, 1e11),
+    "n": (0.1, 3.0),
+    "c1": (0.0, 1.0),
+    "c2_m": (0.0, 1.0),
+    "c3": (0.0, 3.0),
+}
+WHEEL_RANGES: dict[str, tuple[float, float]] = {
+    "radius_m": (0.005, 5.0),
+    "width_m": (0.005, 5.0),
+    "shear_radius_m": (0.005, 5.0),
+}
+BEKKER_MODULUS_RANGE = (1.0, 1e11)  # kc/b + kφ, N/m^(n+2): positive, or no load is carried
+_TOP_KEYS = ("base", "name", "description", "soil", "wheel")
+
+
+def _checked_section(where: str, section: str, given, ranges: dict) -> dict:
+    given = checks.table(given, f"{where}: [{section}]", ParameterError)
+    unknown = sorted(set(given) - set(ranges))
+    if unknown:
+        raise ParameterError(f"{where}: unknown {section} key(s) {', '.join(unknown)}; "
+                             f"known: {', '.join(sorted(ranges))}")
+    out = {}
+    for key, value in given.items():
+        if value is None and key == "shear_radius_m":  # null in model.json: the radius
+            out[key] = None
+            continue
+        low, high = ranges[key]
+        out[key] = checks.number(value, f"{where}: {section}.{key}", ParameterError,
+                                 low=low, high=high)
+    return out
 
 
 def parameter_set_from_dict(data: dict, where: str = "parameters") -> ParameterSet:
     """Build a set from ``{"soil": {...}, "wheel": {...}}``; missing keys fall back to
-    ``base`` (a named set, default paper-dry-sand) so a file can override a few values."""
-    base_name = data.get("base", PAPER_DRY_SAND.name)
+    ``base`` (a named set, default paper-dry-sand) so a file can override a few values.
+    Every value is checked (type, finite, within `SOIL_RANGES` / `WHEEL_RANGES`):
+    `ParameterError` names the first one that is not."""
+    data = checks.table(data, where, ParameterError)
+    unknown = sorted(set(data) - set(_TOP_KEYS))
+    if unknown:
+        raise ParameterError(f"{where}: unknown key(s) {', '.join(unknown)}; "
+                             f"a parameter file has {', '.join(_TOP_KEYS)}")
+    base_name = checks.text(data.get("base", PAPER_DRY_SAND.name), f"{where}: base",
+                            ParameterError)
     if base_name not in PARAMETER_SETS:
-        raise ParameterError(f"{where}: unknown base set '{base_name}'")
+        raise ParameterError(f"{where}: unknown base set {checks.shown(base_name)}; "
+                             f"known: {', '.join(sorted(PARAMETER_SETS))}")
     base = PARAMETER_SETS[base_name]
-    soil_keys = {f.name for f in fields(SoilParameters)}
-    wheel_keys = {f.name for f in fields(WheelGeometry)}
-    soil_in = dict(data.get("soil", {}))
-    wheel_in = dict(data.get("wheel", {}))
+    soil_in = dict(checks.table(data.get("soil", {}), f"{where}: [soil]", ParameterError))
     if "friction_angle_deg" in soil_in:
-        soil_in["friction_angle_rad"] = math.radians(soil_in.pop("friction_angle_deg"))
-    for section, given, allowed in (("soil", soil_in, soil_keys), ("wheel", wheel_in, wheel_keys)):
-        unknown = sorted(set(given) - allowed)
-        if unknown:
-            raise ParameterError(
-                f"{where}: unknown {section} key(s) {', '.join(unknown)}; "
-                f"known: {', '.join(sorted(allowed))}"
-            )
-        for key, value in given.items():
-            if value is not None and not isinstance(value, (int, float)):
-                raise ParameterError(f"{where}: {section}.{key} must be a number, got {value!r}")
-    _check_positive(where, soil_in, ("shear_deformation_m", "n"))
-    _check_positive(where, wheel_in, ("radius_m", "width_m", "shear_radius_m"))
+        if "friction_angle_rad" in soil_in:
+            raise ParameterError(f"{where}: give soil.friction_angle_deg or "
+                                 "soil.friction_angle_rad, not both")
+        low, high = (math.degrees(x) for x in SOIL_RANGES["friction_angle_rad"])
+        degrees = checks.number(soil_in.pop("friction_angle_deg"),
+                                f"{where}: soil.friction_angle_deg", ParameterError,
+                                low=low, high=high)
+        soil_in["friction_angle_rad"] = math.radians(degrees)
+    soil = replace(base.soil, **_checked_section(where, "soil", soil_in, SOIL_RANGES))
+    wheel = replace(base.wheel, **_checked_section(where, "wheel", data.get("wheel", {}),
+                                                    WHEEL_RANGES))
+    checks.number(soil.bekker_modulus_N_m_n2(wheel.width_m),
+                  f"{where}: the Bekker modulus kc/b + kφ", ParameterError,
+                  low=BEKKER_MODULUS_RANGE[0], high=BEKKER_MODULUS_RANGE[1], unit="N/m^(n+2)")
     return ParameterSet(
-        name=str(data.get("name", where)),
-        description=str(data.get("description", f"{base_name} with overrides from {where}")),
-        soil=replace(base.soil, **{k: float(v) for k, v in soil_in.items()}),
-        wheel=replace(
-            base.wheel, **{k: (None if v is None else float(v)) for k, v in wheel_in.items()}
-        ),
+        name=checks.text(data.get("name", where), f"{where}: name", ParameterError),
+        description=checks.text(data.get("description", f"{base_name} with overrides from "
+                                                        f"{where}"),
+                                f"{where}: description", ParameterError, max_chars=10_000),
+        soil=soil,
+        wheel=wheel,
     )
 
 
@@ -159,8 +195,6 @@ def load_parameter_set(name_or_path: str) -> ParameterSet:
             f"no parameter set or file named '{name_or_path}' "
             f"(known sets: {', '.join(sorted(PARAMETER_SETS))})"
         )
-    try:
-        data = tomllib.loads(path.read_text())
-    except (OSError, UnicodeDecodeError, tomllib.TOMLDecodeError) as exc:
-        raise ParameterError(f"{path}: not a readable TOML parameter file ({exc})") from None
-    return parameter_set_from_dict(data, where=str(path))
+    return parameter_set_from_dict(checks.read_toml(path, ParameterError, "parameter file"),
+                                   where=str(path))
+
