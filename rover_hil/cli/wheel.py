@@ -77,7 +77,10 @@ def wheel(ctx, load_text, slip_text, params_name, model_path, effect_texts, as_j
         except WheelModelError as exc:
             raise click.BadParameter(str(exc), param_hint="--effect") from None
     load_grid, slip_grid = np.meshgrid(loads, slips, indexing="ij")
-    records = model.evaluate(slip_grid, load_grid).records()
+    result = model.evaluate(slip_grid, load_grid)
+    for problem in model.outside_validity(result):
+        click.echo(f"warning: {problem}", err=True)
+    records = result.records()
     if as_json:
         click.echo(json.dumps(records, indent=1))
     else:

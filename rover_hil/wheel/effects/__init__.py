@@ -10,6 +10,7 @@ from __future__ import annotations
 
 from collections.abc import Iterator
 
+from rover_hil import checks
 from rover_hil.wheel.errors import EffectError
 from rover_hil.wheel.options import ModelOptions
 from rover_hil.wheel.parameters import ParameterSet
@@ -52,8 +53,8 @@ def checked_effects(effects, lookup=get_effect) -> Iterator[tuple[Effect, float]
     more than once."""
     seen = set()
     for name, value in effects:
-        effect = lookup(name)
-        value = float(value)
+        effect = lookup(checks.text(name, "an effect's name", EffectError))
+        value = checks.number(value, f"effect {name}", EffectError)
         effect.check_value(value)
         if name in seen:
             raise EffectError(f"effect {name} is given more than once")

@@ -21,6 +21,7 @@ from rover_hil.wheel.options import ModelOptions
 from rover_hil.wheel.parameters import ParameterSet
 
 SCOPES = ("soil", "wheel", "instrument")
+_RANGE_SLACK = 1e-9  # of the range's width
 
 
 @dataclass(frozen=True)
@@ -86,8 +87,15 @@ class Effect:
         return outputs
 
     def check_value(self, value: float) -> None:
+        """`EffectError` unless ``value`` is finite and within ``range`` (the values at
+        which the effect's model form is physically plausible, ``rover-hil effects``)."""
         if not math.isfinite(value):
             raise EffectError(f"effect {self.name}: value must be a finite number, got {value!r}")
+        low, high = self.range
+        slack = _RANGE_SLACK * (high - low)  # a fit at its bound may land an ulp beyond it
+        if not low - slack <= value <= high + slack:
+            raise EffectError(f"effect {self.name}: {self.parameter} = {value:g} {self.unit} is "
+                              f"outside its range [{low:g}, {high:g}] {self.unit}")
 
     def describe(self) -> dict:
         return {
