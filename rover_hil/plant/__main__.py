@@ -17,6 +17,8 @@ import json
 import signal
 import sys
 
+from rover_hil import checks
+
 from .channel import PlantProtocolError
 from .terrain import TerrainError, parse_terrain
 
@@ -26,7 +28,11 @@ def _terrain_spec(text: str) -> dict:
         try:
             return json.loads(text)
         except json.JSONDecodeError as exc:
-            raise TerrainError(f"terrain spec {text!r} is not valid JSON ({exc.msg})") from None
+            raise TerrainError(f"terrain spec {checks.shown(text)} is not valid JSON "
+                               f"({exc.msg})") from None
+        except (RecursionError, ValueError):  # nested too deep; an integer too long
+            raise TerrainError(f"terrain spec {checks.shown(text)} is not a terrain "
+                               "(its JSON nests too deeply or holds too long a number)") from None
     return parse_terrain(text)
 
 

@@ -19,7 +19,15 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from rover_hil import checks
+
 _HUMP_SAMPLES_PER_M = 200  # 5 mm spacing: interpolation error < 1e-5 m on the hump
+# Bounds on what a spec may ask for, checked before anything is allocated: a run of the
+# longest scenario (3600 s) covers well under a kilometre.
+MAX_EXTENT_M = 100_000.0    # every x and length
+MAX_HUMP_LENGTH_M = 1_000.0  # 200 001 samples
+MAX_HEIGHT_M = 1_000.0      # every z and hump height
+MAX_POINTS = 100_000        # of a piecewise profile
 
 
 class TerrainError(ValueError):
@@ -35,7 +43,7 @@ class Terrain:
 
     def __post_init__(self):
         x = np.asarray(self.x_m, dtype=float)
-        if x.ndim != 1 or x.size < 2 or np.any(np.diff(x) <= 0):
+        if x.ndim != 1 or x.size < 2 or not np.all(np.isfinite(x)) or np.any(np.diff(x) <= 0):
             raise TerrainError(f"terrain '{self.name}': x must be strictly increasing, 2+ points")
         for side in ("left_z_m", "right_z_m"):
             z = np.asarray(getattr(self, side), dtype=float)
@@ -52,15 +60,26 @@ class Terrain:
                 np.ascontiguousarray(self.right_z_m, dtype=float))
 
 
+def _length(value, name: str, high: float = MAX_EXTENT_M) -> float:
+    return checks.positive(value, f"terrain {name}", TerrainError, high=high, unit="m")
+
+
+def _position(value, name: str) -> float:
+    return checks.number(value, f"terrain {name}", TerrainError, low=-MAX_EXTENT_M,
+                         high=MAX_EXTENT_M, unit="m")
+
+
 def flat(length_m: float = 1000.0) -> Terrain:
+    length_m = _length(length_m, "length_m")
     x = np.array([-length_m, length_m])
     return Terrain("flat", x, np.zeros(2), np.zeros(2))
 
 
 def slope(angle_deg: float, start_x_m: float = 0.0, length_m: float = 1000.0) -> Terrain:
     """Level ground up to ``start_x_m``, then a constant slope (uphill for angle > 0)."""
-    if not -60.0 < angle_deg < 60.0:
-        raise TerrainError(f"slope angle {angle_deg}° is outside (−60°, 60°)")
+    angle_deg = checks.number(angle_deg, "slope angle_deg", TerrainError, low=-60.0,
+                              high=60.0, low_open=True, high_open=True, unit="°")
+    start_x_m, length_m = _position(start_x_m, "start_x_m"), _length(length_m, "length_m")
     x = np.array([min(-length_m, start_x_m - 1.0), start_x_m, start_x_m + length_m])
     z = np.array([0.0, 0.0, length_m * math.tan(math.radians(angle_deg))])
     return Terrain(f"slope-{angle_deg:g}deg", x, z, z.copy())
@@ -70,10 +89,14 @@ def hump(height_m: float = 0.2, length_m: float = 2.0, center_x_m: float = 6.0,
          side: str = "left", extent_m: float = 1000.0) -> Terrain:
     """A raised-cosine hump under one wheel track; the default is taller than the
     paper's 0.18 m wheel diameter, as in its Fig. 9."""
-    if side not in ("left", "right"):
-        raise TerrainError("hump side must be 'left' or 'right'")
-    if height_m <= 0 or length_m <= 0:
-        raise TerrainError("hump height and length must be positive")
+    checks.text(side, "hump side", TerrainError, choices=("left", "right"))
+    height_m = checks.positive(height_m, "hump height_m", TerrainError, high=MAX_HEIGHT_M,
+                               unit="m")
+    length_m = _length(length_m, "hump length_m", high=MAX_HUMP_LENGTH_M)
+    center_x_m, extent_m = _position(center_x_m, "center_x_m"), _length(extent_m, "extent_m")
+    if not -extent_m < center_x_m - length_m / 2 < center_x_m + length_m / 2 < extent_m:
+        raise TerrainError(f"the hump ({center_x_m:g} ± {length_m / 2:g} m) must lie inside "
+                           f"the terrain's ±{extent_m:g} m")
     bump_x = np.linspace(center_x_m - length_m / 2, center_x_m + length_m / 2,
                          int(length_m * _HUMP_SAMPLES_PER_M) + 1)
     bump_z = 0.5 * height_m * (1.0 + np.cos(2 * np.pi * (bump_x - center_x_m) / length_m))
@@ -87,9 +110,12 @@ def hump(height_m: float = 0.2, length_m: float = 2.0, center_x_m: float = 6.0,
 def piecewise(points_x_m, left_z_m, right_z_m=None, name: str = "piecewise") -> Terrain:
     """A user profile: heights at given x, linearly joined; one list for both tracks
     unless ``right_z_m`` is given."""
-    x = np.asarray(points_x_m, dtype=float)
-    left = np.asarray(left_z_m, dtype=float)
-    right = left.copy() if right_z_m is None else np.asarray(right_z_m, dtype=float)
+    def profile(values, label, bound):
+        return np.array(checks.numbers(values, f"piecewise terrain {label}", TerrainError,
+                                       max_items=MAX_POINTS, low=-bound, high=bound, unit="m"))
+    x = profile(points_x_m, "x_m", MAX_EXTENT_M)
+    left = profile(left_z_m, "z_m", MAX_HEIGHT_M)
+    right = left.copy() if right_z_m is None else profile(right_z_m, "right_z_m", MAX_HEIGHT_M)
     return Terrain(name, x, left, right)
 
 
@@ -109,10 +135,11 @@ def terrain_from_spec(spec: dict) -> Terrain:
     """The terrain a spec describes; `TerrainError` names what is wrong with it."""
     if not isinstance(spec, dict) or "kind" not in spec:
         raise TerrainError(f"terrain needs a kind ({', '.join(KINDS)})")
-    values = dict(spec)
+    values = dict(checks.table(spec, "terrain", TerrainError))
     kind = values.pop("kind")
-    if kind not in KINDS:
-        raise TerrainError(f"unknown terrain kind {kind!r}; use one of {', '.join(KINDS)}")
+    if not isinstance(kind, str) or kind not in KINDS:
+        raise TerrainError(f"unknown terrain kind {checks.shown(kind)}; use one of "
+                           f"{', '.join(KINDS)}")
     allowed = set(inspect.signature(KINDS[kind]).parameters)
     extra = sorted(set(values) - allowed)
     if extra:
@@ -145,7 +172,6 @@ def parse_terrain(text: str) -> dict:
                 spec["side"] = args[1]
             return spec
     except ValueError as exc:
-        raise TerrainError(f"terrain {text!r}: {exc}") from None
-    raise TerrainError(
-        f"unknown terrain {text!r}: use flat, slope:ANGLE_DEG[:START_X_M] or hump[:HEIGHT_M[:SIDE]]"
-    )
+        raise TerrainError(f"terrain {checks.shown(text)}: {exc}") from None
+    raise TerrainError(f"unknown terrain {checks.shown(text)}: use flat, "
+                       "slope:ANGLE_DEG[:START_X_M] or hump[:HEIGHT_M[:SIDE]]")

@@ -26,6 +26,7 @@ from dataclasses import dataclass, field, replace
 from importlib import resources
 from pathlib import Path
 
+from rover_hil import checks
 from rover_hil.plant import terrain as terrains
 
 if sys.version_info >= (3, 11):
@@ -67,33 +68,25 @@ def load_scenario(name_or_path: str) -> Scenario:
     if not path.is_file():
         raise ScenarioError(f"no scenario named {name_or_path!r} "
                             f"(built-in: {', '.join(builtin_names())}) and no such file")
-    try:
-        text = path.read_text()
-    except (OSError, UnicodeDecodeError) as exc:
-        raise ScenarioError(f"{path}: cannot read ({exc})") from None
+    text = checks.read_text(path, ScenarioError, "scenario file")
     return replace(scenario_from_toml(text, str(path)), source_arg=str(path.resolve()))
 
 
 def scenario_from_toml(text: str, where: str) -> Scenario:
     try:
         data = tomllib.loads(text)
-    except tomllib.TOMLDecodeError as exc:
+    except (tomllib.TOMLDecodeError, RecursionError) as exc:
         raise ScenarioError(f"{where}: not valid TOML ({exc})") from None
     unknown = sorted(set(data) - {"name", "description", "duration_s", "seed", "terrain",
                                   "speed", "slip"})
     if unknown:
         raise ScenarioError(f"{where}: unknown key(s) {', '.join(unknown)}")
-    duration = data.get("duration_s", 12.0)
-    if not isinstance(duration, (int, float)) or not 0 < duration <= 3600:
-        raise ScenarioError(f"{where}: duration_s must be a number in (0, 3600] s")
-    seed = data.get("seed", 1)
-    if not isinstance(seed, int) or seed < 0:
-        raise ScenarioError(f"{where}: seed must be a non-negative integer")
+    duration, seed, name, description = _checked_header(data, where)
     spec = data.get("terrain", {"kind": "flat"})
     _check_controller_settings(where, data)
     return Scenario(
-        name=str(data.get("name", Path(where).stem)),
-        description=str(data.get("description", "")),
+        name=name,
+        description=description,
         terrain=_checked_terrain(spec, where),
         duration_s=float(duration),
         seed=seed,
@@ -119,6 +112,18 @@ def resolve_terrain(text: str) -> dict:
         ) from None
 
 
+def _checked_header(data: dict, where: str) -> tuple[float, int, str, str]:
+    """duration_s, seed, name and description, each checked for type and range."""
+    duration = checks.number(data.get("duration_s", 12.0), f"{where}: duration_s",
+                             ScenarioError, low=0.0, low_open=True, high=3600.0, unit="s")
+    seed = checks.integer(data.get("seed", 1), f"{where}: seed", ScenarioError, low=0,
+                          high=2**63 - 1)
+    name = checks.text(data.get("name", Path(where).stem), f"{where}: name", ScenarioError)
+    description = checks.text(data.get("description", ""), f"{where}: description",
+                              ScenarioError, max_chars=10_000)
+    return duration, seed, name, description
+
+
 def _checked_terrain(spec, where: str) -> dict:
     if not isinstance(spec, dict) or "kind" not in spec:
         raise ScenarioError(f"{where}: [terrain] needs a kind ({', '.join(terrains.KINDS)})")
@@ -142,3 +147,5 @@ def _check_controller_settings(where: str, data: dict) -> None:
         if extra:
             raise ScenarioError(f"{where}: [{section}] does not take {', '.join(extra)}; "
                                 f"it takes {', '.join(sorted(allowed))}")
+        for key, value in values.items():
+            checks.number(value, f"{where}: {section}.{key}", ScenarioError)
