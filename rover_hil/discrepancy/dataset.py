@@ -6,7 +6,9 @@ together). Files that use other names or units are mapped with
 :func:`parse_column_mapping`; rows are selected with :func:`parse_row_filter`.
 
 A channel left empty in a row is "not measured there" and is skipped by the fit; an empty
-slip or load is an error.
+slip or load is an error. What is implausible (repeated rows, a channel empty throughout,
+groups mixed in one selection, values in the wrong unit) is refused or warned about by
+`rover_hil.discrepancy.plausibility` (see docs/data-checks.md).
 """
 
 from __future__ import annotations
@@ -21,6 +23,7 @@ from pathlib import Path
 import numpy as np
 
 from .errors import DataError
+from .plausibility import check_loaded
 
 CHANNELS = ("drawbar_pull_N", "torque_Nm", "sinkage_m")
 CHANNEL_UNITS = {"drawbar_pull_N": "N", "torque_Nm": "N·m", "sinkage_m": "m"}
@@ -145,6 +148,9 @@ class Dataset:
     columns: dict[str, np.ndarray] = field(default_factory=dict)
     line_numbers: np.ndarray | None = None
     source: str = "data"
+    # What the plausibility checks found and let through (`plausibility.check_loaded`),
+    # one sentence each; the workflow carries them into its report.
+    warnings: tuple[str, ...] = ()
 
     @property
     def n_points(self) -> int:
@@ -268,8 +274,9 @@ def load_dataset(path, columns: dict[str, ColumnSource] | None = None,
                 out[i] = np.nan
                 continue
             value = _as_number(text)
-            if math.isnan(value):
-                what = "empty" if text == "" else f"{text!r} is not a finite number"
+            if math.isnan(value) or not math.isfinite(value * src.factor):
+                what = ("empty" if text == "" else f"{_shown(text)} is not a finite number"
+                        + ("" if math.isnan(value) else f" once scaled by {src.factor:g}"))
                 raise DataError(f"{path}, line {line_numbers[i]}, column '{src.column}': {what}")
             out[i] = value * src.factor
         return out
@@ -284,10 +291,16 @@ def load_dataset(path, columns: dict[str, ColumnSource] | None = None,
         line_numbers=line_numbers,
         source=str(path),
     )
-    dataset = dataset.select([f if isinstance(f, RowFilter) else parse_row_filter(f)
-                              for f in where])
+    filters = [f if isinstance(f, RowFilter) else parse_row_filter(f) for f in where]
+    dataset = dataset.select(filters)
     _check_ranges(dataset)
-    return dataset
+    warnings = check_loaded(dataset, {src.column for src in mapping.values()},
+                            {f.column for f in filters}, set(columns or {}) & set(CHANNELS))
+    return replace(dataset, warnings=tuple(warnings))
+
+
+def _shown(text: str) -> str:
+    return repr(text) if len(text) <= 40 else repr(text[:37]) + "..."
 
 
 def _check_ranges(dataset: Dataset) -> None:

@@ -43,6 +43,7 @@ from .candidates import Candidate
 from .dataset import Dataset
 from .detect import detect
 from .naming import name_effects
+from .plausibility import check_against_model
 from .result import DiscrepancyResult
 from .settings import Settings
 from .verdict import VERDICTS, conclude
@@ -57,6 +58,7 @@ def run_discrepancy(dataset: Dataset, start_model: WheelModel,
     timings = {}
     t_start = time.perf_counter()
     setup = prepare(dataset, start_model, settings)
+    checked = check_against_model(dataset, start_model, len(setup.free), held_out)
 
     # 1. Calibrate.
     fit, noise = calibrate_baseline(dataset, start_model, setup, settings)
@@ -80,5 +82,5 @@ def run_discrepancy(dataset: Dataset, start_model: WheelModel,
         verdict=verdict, dataset=dataset, held_out=held_out, start_model=start_model,
         baseline=baseline, final=final, accepted=naming.accepted, candidates=naming.candidates,
         noise=noise, grouping=grouping, ambiguity=naming.ambiguity, unexplained=unexplained,
-        settings=settings, timings=timings, messages=setup.messages + naming.messages,
+        settings=settings, timings=timings, messages=checked + setup.messages + naming.messages,
     )
