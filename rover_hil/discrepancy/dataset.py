@@ -29,6 +29,7 @@ CHANNELS = ("drawbar_pull_N", "torque_Nm", "sinkage_m")
 CHANNEL_UNITS = {"drawbar_pull_N": "N", "torque_Nm": "N·m", "sinkage_m": "m"}
 INPUTS = ("slip", "load_N")
 TARGETS = (*INPUTS, *CHANNELS, "experiment")
+MAX_FILE_BYTES = 100_000_000
 
 _MAPPING_RE = re.compile(
     r"^\s*(?P<target>[A-Za-z_][\w]*)\s*=\s*(?P<source>[^*/]+?)\s*"
@@ -220,6 +221,9 @@ def load_dataset(path, columns: dict[str, ColumnSource] | None = None,
     """Read a CSV of steady-state measurements; see the module docstring."""
     path = Path(path)
     try:
+        if path.stat().st_size > MAX_FILE_BYTES:
+            raise DataError(f"{path}: larger than {MAX_FILE_BYTES // 1_000_000} MB; a "
+                            "steady-state data set is a few thousand rows")
         with path.open(newline="", encoding="utf-8-sig") as handle:
             reader = csv.reader(handle)
             rows = [row for row in reader]

@@ -26,11 +26,14 @@ if TYPE_CHECKING:  # pragma: no cover
 
 # A column with 2..MAX_GROUPS distinct values is a candidate grouping (wheel, β, trial).
 MAX_GROUPS = 8
-# Groups differ when a one-way F-test of a group offset, on top of a common smooth in slip
-# and load (cubic in slip, linear in load and slip·load), gives p below this. A heuristic:
-# on the CMU data it separates β (p ~ 1e-85) and wheel (p ~ 1e-7 at β = 0) from trial
-# (p > 0.05); a smaller value only lets stronger mixing through as a warning.
+# Groups differ when an F-test of a group offset, on top of a common smooth in slip and
+# load (a level per slip band of about 6 points, at most 10 bands, plus slip, log load
+# and slip·log load), gives p below this. A heuristic: on the CMU data it separates β
+# (p ~ 1e-50 on one wheel) and the two wheels at β = 0 (p ~ 3e-4) from the trial number
+# (p > 0.2); a smaller value lets stronger mixing through, as a warning.
 MIXED_GROUP_P = 1e-3
+_POINTS_PER_BIN = 6
+_MAX_SLIP_BINS = 10
 # Mean pressure of the load over the wheel's projected area (2r·b). Planetary-rover
 # wheels and single-wheel test beds run at 1–50 kPa; outside 10 Pa–1 MPa the load or the
 # wheel geometry is in the wrong unit (a load in kN or mN, a radius in mm).
@@ -244,19 +247,30 @@ def _group_p_value(dataset: Dataset, channel: str, groups: np.ndarray) -> float 
 
     keep = np.isfinite(dataset.channels[channel])
     y, s, g = dataset.channels[channel][keep], dataset.slip[keep], groups[keep]
-    load = dataset.load_N[keep]
-    w = (load - load.mean()) / (load.std() or 1.0)
-    common = np.column_stack([np.ones_like(s), s, s**2, s**3, w, w * s])
     labels = np.unique(g)
     if labels.size < 2:
         return None
-    full = np.column_stack([common, *((g == label).astype(float) for label in labels[1:])])
-    p_common, p_full = np.linalg.matrix_rank(common), np.linalg.matrix_rank(full)
-    dof = y.size - p_full
-    if dof < 2 or p_full == p_common:
-        return None
-    rss = [float(np.sum((y - x @ np.linalg.lstsq(x, y, rcond=None)[0]) ** 2))
-           for x in (common, full)]
+    with np.errstate(all="ignore"):  # values too large to square are refused later
+        y = (y - np.mean(y)) / (np.std(y) or 1.0)
+        w = np.log(dataset.load_N[keep])
+        w = (w - np.mean(w)) / (np.std(w) or 1.0)
+        bins = int(np.clip(y.size // _POINTS_PER_BIN, 2, _MAX_SLIP_BINS))
+        edges = np.quantile(s, np.linspace(0.0, 1.0, bins + 1)[1:-1])
+        band = np.digitize(s, edges)
+        common = np.column_stack([*((band == b).astype(float) for b in np.unique(band)),
+                                  s, w, w * s])
+        full = np.column_stack([common, *((g == label).astype(float) for label in labels[1:])])
+        if not (np.all(np.isfinite(full)) and np.all(np.isfinite(y))):
+            return None
+        try:
+            p_common, p_full = np.linalg.matrix_rank(common), np.linalg.matrix_rank(full)
+            dof = y.size - p_full
+            if dof < 2 or p_full == p_common:
+                return None
+            rss = [float(np.sum((y - x @ np.linalg.lstsq(x, y, rcond=None)[0]) ** 2))
+                   for x in (common, full)]
+        except np.linalg.LinAlgError:
+            return None
     if rss[1] <= 1e-12 * max(rss[0], 1e-300):
         return 0.0 if rss[0] > 0 else None
     f = ((rss[0] - rss[1]) / (p_full - p_common)) / (rss[1] / dof)
