@@ -16,6 +16,7 @@ import pytest
 from click.testing import CliRunner
 
 from rover_hil.cli import main
+from rover_hil.plant.__main__ import terrain_spec_argument as plant_terrain_spec
 from rover_hil.plant.terrain import TerrainError, terrain_from_spec
 from rover_hil.scenarios import ScenarioError, load_scenario
 from rover_hil.wheel.model import WheelModel
@@ -163,18 +164,24 @@ def test_terrain_specs_name_the_bad_value(spec):
         terrain_from_spec(spec)
 
 
-@pytest.mark.parametrize("spec, message", [
-    ('{"kind": "hump", "length_m": 1e6}', "length_m = 1e+06 m is outside"),
-    ('{"a": ' + "[" * 100_000, "nests too deeply"),
-    ('{"kind": "slope", "angle_deg": 1' + "0" * 5000 + "}", "too long a number"),
-], ids=["huge-hump", "deep-json", "5000-digit-integer"])
-def test_the_plant_process_refuses_a_bad_terrain_spec(spec, message):
+def test_the_plant_process_refuses_a_bad_terrain_spec():
+    spec = '{"kind": "hump", "length_m": 1e6}'
     done = subprocess.run([sys.executable, "-m", "rover_hil.plant", "--terrain", spec],
                           stdin=subprocess.DEVNULL, capture_output=True, text=True, timeout=60)
     assert done.returncode == 2
-    assert message in done.stderr
+    assert "length_m = 1e+06 m is outside" in done.stderr
     assert "Traceback" not in done.stderr
     assert len(done.stderr.strip().splitlines()) == 1
+
+
+@pytest.mark.parametrize("spec, message", [
+    ('{"a": ' + "[" * 100_000, "nests too deeply"),
+    ('{"kind": "slope", "angle_deg": 1' + "0" * 5000 + "}", "too long a number"),
+], ids=["deep-json", "5000-digit-integer"])
+def test_the_plants_terrain_argument_refuses_json_it_cannot_parse(spec, message):
+    with pytest.raises(TerrainError, match=message) as caught:
+        plant_terrain_spec(spec)
+    assert len(str(caught.value)) < 300
 
 
 # -- the wheel command ------------------------------------------------------------------

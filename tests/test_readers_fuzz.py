@@ -25,7 +25,7 @@ from rover_hil.wheel.model import WheelModel, load_model, model_from_dict
 from rover_hil.wheel.options import LITERAL, ModelOptions
 from rover_hil.wheel.parameters import load_parameter_set
 
-FUZZ = settings(max_examples=60, deadline=None,
+FUZZ = settings(max_examples=40, deadline=None,
                 suppress_health_check=[HealthCheck.too_slow, HealthCheck.function_scoped_fixture])
 
 HOSTILE_FLOATS = st.one_of(

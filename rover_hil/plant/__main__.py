@@ -23,7 +23,8 @@ from .channel import PlantProtocolError
 from .terrain import TerrainError, parse_terrain
 
 
-def _terrain_spec(text: str) -> dict:
+def terrain_spec_argument(text: str) -> dict:
+    """The spec of ``--terrain``: a JSON object or a short form; `TerrainError` if neither."""
     if text.lstrip().startswith("{"):
         try:
             return json.loads(text)
@@ -63,7 +64,7 @@ def main(argv: list[str] | None = None) -> int:
         return 2
     try:
         model = None if args.model is None else load_plant_model(args.model)
-        rover = build_rover(_terrain_spec(args.terrain), args.suspension, args.dt, model)
+        rover = build_rover(terrain_spec_argument(args.terrain), args.suspension, args.dt, model)
     except (ModelFileError, TerrainError, ValueError) as exc:
         print(f"plant: {exc}", file=sys.stderr)
         return 2
