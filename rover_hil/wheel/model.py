@@ -216,7 +216,8 @@ def model_from_dict(data: dict, where: str = "model") -> WheelModel:
 
 
 def _known_keys(table: dict, known: tuple[str, ...], where: str) -> None:
-    unknown = sorted(map(str, set(table) - set(known)))
+    unknown = sorted(key if key.isidentifier() else checks.shown(key)
+                     for key in map(str, set(table) - set(known)))
     if unknown:
         raise ModelFileError(f"{where}: unknown key(s) {', '.join(unknown)}; "
                              f"known: {', '.join(known)}")

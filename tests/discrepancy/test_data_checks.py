@@ -185,3 +185,15 @@ def test_notes_reach_the_summary_and_the_report(tmp_path):
     summary = json.loads((tmp_path / "out" / "summary.json").read_text())
     note = next(m for m in summary["messages"] if "torque_Nm column" in m)
     assert note in (tmp_path / "out" / "report.md").read_text()
+
+
+def test_the_cmu_file_refuses_its_slip_angles_and_wheels_mixed(cmu_csv):
+    columns = parse_column_mapping("drawbar_pull_N=Fx_drawbar_N,load_N=Fz_load_N")
+    with pytest.raises(DataError, match=r"column 'beta_deg' has 7 values .* --where "
+                                        r"beta_deg=0"):
+        load_dataset(cmu_csv, columns, ["wheel=smooth"])
+    with pytest.raises(DataError, match=r"column 'wheel' has 2 values .* --where wheel="):
+        load_dataset(cmu_csv, columns, ["beta_deg=0", "slip>-0.05"])
+    for wheel in ("smooth", "grouser"):
+        data = load_dataset(cmu_csv, columns, [f"wheel={wheel}", "beta_deg=0"])
+        assert all("column 'trial'" in w for w in data.warnings)

@@ -53,6 +53,7 @@ def test_filters(csv_file, where, expected):
 def test_the_packaged_paper_data_reads_as_is(paper_csv):
     data = load_dataset(paper_csv, where=["source=experiment"])
     assert data.n_points == 18
+    assert data.warnings == ()  # nothing implausible (docs/data-checks.md)
     assert data.measured_channels == ("drawbar_pull_N",)
     assert set(np.unique(data.load_N)) == {24.5, 34.3}
 
