@@ -205,5 +205,5 @@ def test_a_load_of_1e308_is_refused_before_the_fit(tmp_path):
     rows = "\n".join(f"{s},1e308,{s * 10}" for s in (0.1, 0.2, 0.3, 0.4, 0.5, 0.6))
     (tmp_path / "d.csv").write_text("slip,load_N,drawbar_pull_N\n" + rows + "\n")
     refused(["discrepancy", tmp_path / "d.csv", "--out", tmp_path / "out", "--quiet"],
-            "line 2", "load of 1e+308 N")
+            "line 2, column 'load_N'", "load_N 1e+308 in SI units")
     assert not (tmp_path / "out").exists()

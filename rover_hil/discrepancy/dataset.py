@@ -30,6 +30,9 @@ CHANNEL_UNITS = {"drawbar_pull_N": "N", "torque_Nm": "N·m", "sinkage_m": "m"}
 INPUTS = ("slip", "load_N")
 TARGETS = (*INPUTS, *CHANNELS, "experiment")
 MAX_FILE_BYTES = 100_000_000
+# No single-wheel test reads a slip, load, force, torque or sinkage beyond this in SI
+# units; the wheel-specific checks (`plausibility.check_against_model`) are tighter.
+MAX_MAGNITUDE = 1e9
 
 _MAPPING_RE = re.compile(
     r"^\s*(?P<target>[A-Za-z_][\w]*)\s*=\s*(?P<source>[^*/]+?)\s*"
@@ -282,6 +285,10 @@ def load_dataset(path, columns: dict[str, ColumnSource] | None = None,
                 what = ("empty" if text == "" else f"{_shown(text)} is not a finite number"
                         + ("" if math.isnan(value) else f" once scaled by {src.factor:g}"))
                 raise DataError(f"{path}, line {line_numbers[i]}, column '{src.column}': {what}")
+            if abs(value * src.factor) > MAX_MAGNITUDE:
+                raise DataError(f"{path}, line {line_numbers[i]}, column '{src.column}': "
+                                f"{_shown(text)} is {target} {value * src.factor:g} in SI "
+                                f"units, beyond the ±{MAX_MAGNITUDE:g} of any wheel test")
             out[i] = value * src.factor
         return out
 

@@ -155,6 +155,18 @@ def test_an_empty_mapped_channel_is_refused_or_noted(tmp_path):
     assert any("torque_Nm column" in w and "not fitted" in w for w in data.warnings)
 
 
+def test_a_load_in_the_wrong_unit_that_only_the_wheel_shows_is_refused_at_the_start(tmp_path):
+    rows = bed_rows()
+    rows[4]["load_N"] = 3e7  # beyond any wheel's pressure range, within the loader's bound
+    path = write(tmp_path / "d.csv", rows)
+    result = CliRunner().invoke(main, ["discrepancy", str(path), "--columns",
+                                       "sinkage_m=sinkage_mm/1000", "--out",
+                                       str(tmp_path / "out"), "--quiet", "--no-plots"])
+    assert result.exit_code == 1
+    assert "line 6: a load of 3e+07 N on the wheel (r = 90 mm, b = 100 mm)" in result.output
+    assert not (tmp_path / "out").exists()
+
+
 def test_a_value_that_overflows_once_scaled_is_refused(tmp_path):
     rows = bed_rows()
     rows[3]["sinkage_mm"] = 1e306
