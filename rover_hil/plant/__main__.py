@@ -17,16 +17,23 @@ import json
 import signal
 import sys
 
+from rover_hil import checks
+
 from .channel import PlantProtocolError
 from .terrain import TerrainError, parse_terrain
 
 
-def _terrain_spec(text: str) -> dict:
+def terrain_spec_argument(text: str) -> dict:
+    """The spec of ``--terrain``: a JSON object or a short form; `TerrainError` if neither."""
     if text.lstrip().startswith("{"):
         try:
             return json.loads(text)
         except json.JSONDecodeError as exc:
-            raise TerrainError(f"terrain spec {text!r} is not valid JSON ({exc.msg})") from None
+            raise TerrainError(f"terrain spec {checks.shown(text)} is not valid JSON "
+                               f"({exc.msg})") from None
+        except (RecursionError, ValueError):  # nested too deep; an integer too long
+            raise TerrainError(f"terrain spec {checks.shown(text)} is not a terrain "
+                               "(its JSON nests too deeply or holds too long a number)") from None
     return parse_terrain(text)
 
 
@@ -57,7 +64,7 @@ def main(argv: list[str] | None = None) -> int:
         return 2
     try:
         model = None if args.model is None else load_plant_model(args.model)
-        rover = build_rover(_terrain_spec(args.terrain), args.suspension, args.dt, model)
+        rover = build_rover(terrain_spec_argument(args.terrain), args.suspension, args.dt, model)
     except (ModelFileError, TerrainError, ValueError) as exc:
         print(f"plant: {exc}", file=sys.stderr)
         return 2
