@@ -113,10 +113,12 @@ def open_stream(path: Path | str, what: str = "log", *, force: bool = False,
     return os.fdopen(descriptor, "w", newline="", buffering=buffering, encoding="utf-8")
 
 
-def prepare_folder(folder: Path | str, what: str = "output folder", *, force: bool = False,
-                   flag: str = "--force") -> Path:
-    """Create the run folder ``folder`` (and its parents); an existing one must be empty
-    unless ``force``. Refuses a symbolic link and a file in its place."""
+def check_folder(folder: Path | str, what: str = "output folder", *, force: bool = False,
+                 flag: str = "--force") -> Path:
+    """The checks `prepare_folder` makes, without creating anything: for a command that
+    checks where its results go before long work and writes them only at the end. The
+    nearest existing ancestor is probed by creating and removing a temporary folder in it,
+    since permission bits do not tell (root, read-only mounts, /proc)."""
     folder = Path(folder)
     if folder.is_symlink():
         raise OutputError(f"will not write into the {what} {folder}: it is a symbolic link")
@@ -130,6 +132,23 @@ def prepare_folder(folder: Path | str, what: str = "output folder", *, force: bo
         if occupied:
             raise OutputError(f"the {what} {folder} already holds files: use {flag} to "
                               "overwrite them, or choose another folder")
+    ancestor = folder.absolute()
+    while not ancestor.exists():
+        ancestor = ancestor.parent
+    try:
+        if not ancestor.is_dir():
+            raise NotADirectoryError(20, "Not a directory")
+        os.rmdir(tempfile.mkdtemp(dir=ancestor, prefix=".rover-hil-check-"))
+    except OSError as exc:
+        raise OutputError(f"cannot write the {what} {folder}: {_reason(exc)}") from None
+    return folder
+
+
+def prepare_folder(folder: Path | str, what: str = "output folder", *, force: bool = False,
+                   flag: str = "--force") -> Path:
+    """Create the run folder ``folder`` (and its parents); an existing one must be empty
+    unless ``force``. Refuses a symbolic link and a file in its place."""
+    folder = check_folder(folder, what, force=force, flag=flag)
     try:
         folder.mkdir(parents=True, exist_ok=True)
     except OSError as exc:
@@ -137,5 +156,5 @@ def prepare_folder(folder: Path | str, what: str = "output folder", *, force: bo
     return folder
 
 
-__all__ = ["OutputError", "atomic_path", "check_target", "open_stream", "prepare_folder",
-           "write_atomically"]
+__all__ = ["OutputError", "atomic_path", "check_folder", "check_target", "open_stream",
+           "prepare_folder", "write_atomically"]

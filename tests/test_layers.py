@@ -45,7 +45,7 @@ ALLOWED = {
     "rover_hil": set(),
     "protocol": {"units"},
     "link": {"protocol", "units", "outputs"},
-    "wheel": {"units"},
+    "wheel": {"units", "outputs"},
     "plant.channel": set(),
     "plant": {"plant.channel", "wheel", "units", "outputs"},
     "firmware_sim": {"protocol", "link", "plant.channel", "fault_catalog", "units", "outputs"},

@@ -252,7 +252,7 @@ def test_csv_files_give_a_checked_data_set_or_a_data_error(tmp_path_factory, hea
         assert np.all(np.isfinite(data.slip)) and np.all(np.abs(data.slip) <= 1.0)
         assert np.all(np.isfinite(data.load_N)) and np.all(data.load_N > 0)
         assert data.n_values() > 0
-        warnings = check_against_model(data, WheelModel(), n_free=1)
+        warnings = check_against_model(data, WheelModel())
         assert all(isinstance(w, str) and "\n" not in w for w in warnings)
     except DataError as exc:
         one_line(exc)

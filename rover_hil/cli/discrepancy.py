@@ -140,6 +140,8 @@ def _starting_model(ctx, params_name: str | None, flags: dict, radius, width) ->
               help="Starts of the baseline calibration (the given set plus a Latin hypercube).")
 @click.option("--out", "out_dir", required=True, type=click.Path(file_okay=False, path_type=Path),
               help="Directory for report.md, summary.json, model.json and the plots.")
+@click.option("--force", is_flag=True,
+              help="Write into an --out folder that already holds files (an earlier run).")
 @click.option("--no-plots", is_flag=True, help="Skip the figures.")
 @click.option("--json", "as_json", is_flag=True,
               help="Print summary.json to stdout (progress stays on stderr).")
@@ -147,7 +149,7 @@ def _starting_model(ctx, params_name: str | None, flags: dict, radius, width) ->
 @click.pass_context
 def discrepancy(ctx, data, columns, where, holdout, params_name, soil_mode, calibrate_names,
                 bounds, rig_file, effect_names, noise, wheel_radius, wheel_width, starts, out_dir,
-                no_plots, as_json, quiet, **flags):
+                force, no_plots, as_json, quiet, **flags):
     """Find where the wheel model and the measurements in DATA disagree, name the missing
     effect, add it, and show the gap shrink.
 
@@ -169,7 +171,7 @@ def discrepancy(ctx, data, columns, where, holdout, params_name, soil_mode, cali
     """
     try:
         # Before any fitting: a folder that cannot be written fails now, not after the fit.
-        check_out_dir(out_dir)
+        check_out_dir(out_dir, force=force)
         rig = load_rig(rig_file) if rig_file is not None else {}
         mapping = {}
         for text in columns:

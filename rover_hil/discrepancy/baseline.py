@@ -79,11 +79,12 @@ def prepare(dataset: Dataset, start_model: WheelModel, settings: Settings) -> Se
                                f"{', '.join(SOIL_PARAMETERS)}")
     free = [settings.soil_parameter(n) for n in soil] + [effect_parameter(n) for n in existing]
     n_values = int(sum(np.isfinite(dataset.channels[c]).sum() for c in channels))
-    if n_values <= len(free):
+    # More values than parameters, and one more for the effect each candidate adds.
+    if n_values <= len(free) + 1:
         raise DiscrepancyError(
-            f"{dataset.source}: {n_values} measured values are too few to calibrate "
-            f"{len(free)} parameters ({', '.join(p.name for p in free)}) and still test "
-            "anything; calibrate fewer (--calibrate, --soil fixed) or measure more points")
+            f"{dataset.source}: too few points ({n_values} measured values) for {len(free)} "
+            f"free parameters ({', '.join(p.name for p in free)}) and an effect to test; "
+            "measure more points, or calibrate fewer (--calibrate, --soil fixed)")
     for name, (value, se) in settings.rig.items():
         if name not in LIBRARY or get_effect(name).scope != "instrument":
             raise DiscrepancyError(f"rig estimate for {name!r}: only instrument effects "

@@ -56,23 +56,17 @@ def check_loaded(dataset: Dataset, mapped_columns, filtered_columns,
     return warnings
 
 
-def check_against_model(dataset: Dataset, model: WheelModel, n_free: int,
+def check_against_model(dataset: Dataset, model: WheelModel,
                         held_out: Dataset | None = None) -> list[str]:
     """Checks that need the wheel: sinkage within the radius, a mean pressure in
     `PRESSURE_RANGE_PA`, forces and torques within `FORCE_RATIO` of the load (refused);
-    loads beyond the starting soil's bearing capacity (a warning); and enough values for
-    ``n_free`` parameters (refused). Returns the warnings, the data's own first."""
+    loads beyond the starting soil's bearing capacity (a warning). Returns the warnings,
+    the data's own first. (Enough values for the free parameters is checked where they are
+    chosen, `baseline.prepare`.)"""
     warnings = list(dataset.warnings)
     for data in (dataset, held_out):
         if data is not None:
             warnings += _units(data, model)
-    n_values = dataset.n_values()
-    if n_values <= n_free + 1:
-        raise DataError(
-            f"{dataset.source}: too few points ({n_values} measured values) for {n_free} free "
-            f"parameters: a fit needs more values than parameters and one more for each "
-            f"effect it tests; measure more points, or calibrate fewer (--calibrate, "
-            f"--soil fixed)")
     return warnings
 
 

@@ -10,6 +10,8 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
+from rover_hil.outputs import atomic_path  # noqa: E402
+
 from .calibrate import channels_of  # noqa: E402
 from .noise import load_groups  # noqa: E402
 
@@ -63,7 +65,8 @@ def measured_vs_model(result, path: Path) -> Path:
     axes[0][0].legend(fontsize=7, loc="best")
     fig.suptitle(f"measured vs model — verdict: {result.verdict}")
     fig.tight_layout()
-    fig.savefig(path, dpi=110)
+    with atomic_path(path, "plot") as temporary:
+        fig.savefig(temporary, dpi=110)
     plt.close(fig)
     return path
 
@@ -89,7 +92,8 @@ def residuals(result, path: Path) -> Path:
             ax.grid(alpha=0.3)
     axes[0][0].legend(fontsize=7)
     fig.tight_layout()
-    fig.savefig(path, dpi=110)
+    with atomic_path(path, "plot") as temporary:
+        fig.savefig(temporary, dpi=110)
     plt.close(fig)
     return path
 
@@ -136,7 +140,8 @@ def candidate_ranking(result, path: Path) -> Path:
     handles = [Patch(color=color, label=label) for color, label in legend_entries(colors)]
     ax.legend(handles=[*handles, line], fontsize=7)
     fig.tight_layout()
-    fig.savefig(path, dpi=110)
+    with atomic_path(path, "plot") as temporary:
+        fig.savefig(temporary, dpi=110)
     plt.close(fig)
     return path
 

@@ -12,6 +12,7 @@ from pathlib import Path
 
 import numpy as np
 
+from rover_hil.outputs import OutputError, check_folder, prepare_folder, write_atomically
 from rover_hil.wheel.effects import get_effect
 
 from .dataset import CHANNEL_UNITS
@@ -21,19 +22,14 @@ from .errors import DiscrepancyError
 RIG_FILE = "rig.json"
 
 
-def check_out_dir(out_dir) -> Path:
-    """Creates ``out_dir`` if need be and checks a file can be written in it; raises
-    :class:`DiscrepancyError` (one sentence) if not."""
-    out_dir = Path(out_dir)
+def check_out_dir(out_dir, force: bool = False) -> Path:
+    """Checks, creating nothing, that the results can go to ``out_dir``: it can be created
+    or written, and holds no earlier run unless ``force`` (`rover_hil.outputs.check_folder`).
+    Raises :class:`DiscrepancyError` (one sentence) if not."""
     try:
-        out_dir.mkdir(parents=True, exist_ok=True)
-        probe = out_dir / ".rover-hil-write-test"
-        probe.write_text("")
-        probe.unlink()
-    except OSError as exc:
-        reason = exc.strerror or type(exc).__name__
-        raise DiscrepancyError(f"cannot write the results to {out_dir}: {reason}") from None
-    return out_dir
+        return check_folder(out_dir, "output folder", force=force)
+    except OutputError as exc:
+        raise DiscrepancyError(str(exc)) from None
 
 
 def load_rig(path) -> dict[str, tuple[float, float]]:
@@ -310,26 +306,30 @@ def write_report(result, summary: dict, out_dir: Path, plots: dict[str, str] | N
     t = summary["timings_s"]
     add(f"*Run time {t['total']:.1f} s (calibrate {t['calibrate']:.1f} s, detect "
         f"{t['detect']:.1f} s, name {t['name']:.1f} s).*")
-    path = Path(out_dir) / "report.md"
-    path.write_text("\n".join(lines) + "\n")
-    return path
+    return write_atomically(Path(out_dir) / "report.md", "\n".join(lines) + "\n", "report")
 
 
 def write_outputs(result, out_dir, plots: bool = True, extra: dict | None = None) -> dict:
-    """report.md, summary.json, model.json and the figures; returns the summary."""
-    out_dir = check_out_dir(out_dir)
-    summary = jsonable({**result.summary(), **(extra or {})})
-    result.final_model.save(out_dir / "model.json")
-    (out_dir / RIG_FILE).write_text(json.dumps(jsonable(
-        {"source": result.dataset.source, "rig_estimates": summary["rig_estimates"]}),
-        indent=1) + "\n")
-    figure_files = None
-    if plots:
-        from .plots import write_all
+    """report.md, summary.json, model.json, rig.json and the figures, each written whole
+    (`rover_hil.outputs`); returns the summary. The folder was checked by `check_out_dir`
+    before the fit: an existing one is written into."""
+    try:
+        out_dir = prepare_folder(out_dir, force=True)
+        summary = jsonable({**result.summary(), **(extra or {})})
+        result.final_model.save(out_dir / "model.json")
+        write_atomically(out_dir / RIG_FILE, json.dumps(jsonable(
+            {"source": result.dataset.source, "rig_estimates": summary["rig_estimates"]}),
+            indent=1) + "\n", "rig file")
+        figure_files = None
+        if plots:
+            from .plots import write_all
 
-        figure_files = write_all(result, out_dir)
-    summary["files"] = {"report": "report.md", "model": "model.json",
-                        "summary": "summary.json", "rig": RIG_FILE, **(figure_files or {})}
-    write_report(result, summary, out_dir, figure_files)
-    (out_dir / "summary.json").write_text(json.dumps(summary, indent=1) + "\n")
+            figure_files = write_all(result, out_dir)
+        summary["files"] = {"report": "report.md", "model": "model.json",
+                            "summary": "summary.json", "rig": RIG_FILE, **(figure_files or {})}
+        write_report(result, summary, out_dir, figure_files)
+        write_atomically(out_dir / "summary.json", json.dumps(summary, indent=1) + "\n",
+                         "summary")
+    except OutputError as exc:
+        raise DiscrepancyError(str(exc)) from None
     return summary

@@ -69,7 +69,7 @@ def run_discrepancy(dataset: Dataset, start_model: WheelModel,
     timings = {}
     t_start = time.perf_counter()
     setup = prepare(dataset, start_model, settings)
-    checked = check_against_model(dataset, start_model, len(setup.free), held_out)
+    checked = check_against_model(dataset, start_model, held_out)
 
     # 1. Calibrate.
     fit, noise = calibrate_baseline(dataset, start_model, setup, settings)

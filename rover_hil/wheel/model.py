@@ -12,11 +12,11 @@ from __future__ import annotations
 import json
 import math
 from dataclasses import asdict, dataclass, field, fields, replace
-from pathlib import Path
 
 import numpy as np
 
 from rover_hil import checks
+from rover_hil.outputs import write_atomically
 
 from .effects import checked_effects, get_effect, kernel_terms
 from .errors import EffectError, ModelFileError, ParameterError
@@ -169,7 +169,7 @@ class WheelModel:
         return json.dumps(self.to_dict(), indent=1)
 
     def save(self, path) -> None:
-        Path(path).write_text(self.to_json() + "\n")
+        write_atomically(path, self.to_json() + "\n", "model file")
 
 
 _MODEL_KEYS = ("format", "version", "parameters", "options", "effects", "calibration")

@@ -165,7 +165,7 @@ def test_an_output_folder_that_cannot_be_written_fails_before_fitting(small_csv,
     result = CliRunner().invoke(main, ["discrepancy", str(small_csv), "--columns",
                                        "slip=s,load_N=W,drawbar_pull_N=dp", "--out", out])
     assert result.exit_code != 0
-    assert f"cannot write the results to {out}" in result.output
+    assert f"cannot write the output folder {out}" in result.output
     assert "Traceback" not in result.output and "calibrating" not in result.output
 
 
@@ -192,3 +192,30 @@ def test_the_candidate_legend_names_only_colours_its_bars_have():
         "rejected (see the report for why)"]
     colors = [candidate_class(c) for c in (accepted, rejected)]
     assert {color for color, _ in legend_entries(colors)} == set(colors)
+
+
+def test_an_earlier_run_is_not_overwritten_without_force(small_csv, tmp_path):
+    out = tmp_path / "o"
+    args = ["discrepancy", str(small_csv), "--columns", "slip=s,load_N=W,drawbar_pull_N=dp",
+            "--out", str(out), "--quiet", "--no-plots"]
+    assert CliRunner().invoke(main, args).exit_code == 0
+    report = (out / "report.md").read_text()
+    again = CliRunner().invoke(main, args)
+    assert again.exit_code != 0
+    assert f"the output folder {out} already holds files: use --force" in again.output
+    assert "calibrating" not in again.output and (out / "report.md").read_text() == report
+    assert CliRunner().invoke(main, [*args, "--force"]).exit_code == 0
+
+
+def test_results_are_not_written_through_a_symbolic_link(small_csv, tmp_path):
+    target = tmp_path / "elsewhere.md"
+    target.write_text("keep me")
+    out = tmp_path / "o"
+    out.mkdir()
+    (out / "report.md").symlink_to(target)
+    result = CliRunner().invoke(main, ["discrepancy", str(small_csv), "--columns",
+                                       "slip=s,load_N=W,drawbar_pull_N=dp", "--out", str(out),
+                                       "--quiet", "--no-plots", "--force"])
+    assert result.exit_code != 0
+    assert "symbolic link" in result.output and "Traceback" not in result.output
+    assert target.read_text() == "keep me"

@@ -61,7 +61,7 @@ def test_clean_data_pass_with_only_their_trials_named(tmp_path):
     # Two trials of one wheel: fitted together, and the note says how to separate them.
     (note,) = data.warnings
     assert "column 'trial'" in note and "do not differ beyond the noise" in note
-    assert check_against_model(data, WheelModel(), n_free=6) == [note]
+    assert check_against_model(data, WheelModel()) == [note]
     assert load_dataset(write(tmp_path / "one.csv", bed_rows()), MM,
                         ["trial=1"]).warnings == ()
 
@@ -71,7 +71,7 @@ def test_sinkage_left_in_millimetres_is_refused_as_looking_like_mm(tmp_path):
                         parse_column_mapping("sinkage_m=sinkage_mm"))
     with pytest.raises(DataError, match=r"line \d+: sinkage .* beyond the radius .* looks "
                                         r"like mm: map it with sinkage_m=COLUMN/1000"):
-        check_against_model(data, WheelModel(), n_free=4)
+        check_against_model(data, WheelModel())
 
 
 def test_loads_in_kilonewtons_and_forces_far_beyond_the_load_are_refused(tmp_path):
@@ -80,20 +80,20 @@ def test_loads_in_kilonewtons_and_forces_far_beyond_the_load_are_refused(tmp_pat
         row["load_N"] /= 1000.0
     data = load_dataset(write(tmp_path / "kn.csv", rows), MM)
     with pytest.raises(DataError, match="mean pressure of .* far outside"):
-        check_against_model(data, WheelModel(), n_free=4)
+        check_against_model(data, WheelModel())
     rows = bed_rows()
     rows[5]["drawbar_pull_N"] *= 1000.0
     data = load_dataset(write(tmp_path / "mn.csv", rows), MM)
     with pytest.raises(DataError, match=r"line 7: drawbar_pull_N .* more than 5 times its "
                                         "load"):
-        check_against_model(data, WheelModel(), n_free=4)
+        check_against_model(data, WheelModel())
 
 
 def test_loads_beyond_the_starting_soils_capacity_are_a_warning(tmp_path):
     rows = bed_rows()
     rows[0]["load_N"] = 2000.0  # grams: within the pressure range, beyond eq. (10)
     data = load_dataset(write(tmp_path / "g.csv", rows), MM)
-    (warning,) = [w for w in check_against_model(data, WheelModel(), n_free=4)
+    (warning,) = [w for w in check_against_model(data, WheelModel())
                   if "column 'trial'" not in w]
     assert "1 of 40 points" in warning and "than the starting soil holds" in warning
 

@@ -199,7 +199,8 @@ def test_a_fold_with_too_few_training_points_is_refused():
 def test_no_more_values_than_parameters_is_refused_before_fitting():
     data = make_dataset(seed=43, channels=("drawbar_pull_N",), slips=(0.2, 0.4, 0.6),
                         loads=(30.0,), replicates=1)
-    with pytest.raises(DiscrepancyError, match="too few to calibrate 4 parameters"):
+    with pytest.raises(DiscrepancyError,
+                       match=r"too few points \(\d+ measured values\) for 4 free parameters"):
         run_discrepancy(data, WheelModel())
 
 
