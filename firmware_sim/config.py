@@ -83,7 +83,7 @@ class BoardConfig:
     time_mode: str = "realtime"
     control_period_s: float = 0.01
     telemetry_rate_hz: float | None = None
-    watchdog_timeout_s: float = 0.25
+    watchdog_timeout_s: float = 1.0  # the host's default too (docs/resilience.md)
     duty_limit: float = 1.0
     duty_slew_rate_per_s: float = 10.0
     pwm_update_period_s: float = 0.001

@@ -11,6 +11,7 @@ import click
 from rover_hil.host.control import CONTROLLERS
 from rover_hil.host.estimation.velocity import VELOCITY_SOURCES
 from rover_hil.host.recorder import BASE_COLUMNS
+from rover_hil.host.station import DEFAULT_REPLY_TIMEOUT_S, DEFAULT_WATCHDOG_S
 
 from .can_options import can_bus_options, can_config_from
 from .options import controller_from, end_progress_line, show_progress
@@ -34,6 +35,11 @@ def print_summary(summary: dict) -> None:
         f"{summary['crc_errors']}, framing {summary['framing_errors']}, oversize "
         f"{summary['oversize_frames']}; seq gaps {summary['seq_gaps']}, nacks {summary['nacks']}, "
         f"faults {summary['faults']}, reply timeouts {summary['reply_timeouts']}")
+    if summary.get("problems"):
+        click.echo("seen: " + "; ".join(summary["problems"]))
+    if summary["stopped_by"] == "interrupted":
+        click.echo(f"interrupted by {summary.get('stop_request') or 'SIGINT'}: zero duties sent, "
+                   "the log ends there")
     bus = summary.get("bus")
     if bus:
         click.echo(
@@ -89,12 +95,19 @@ def _station_config(**kwargs):
 @click.option("--rate", "telemetry_rate", type=click.FloatRange(0.0, 1000.0), default=0.0,
               show_default=True,
               help="Telemetry rate to configure (Hz); 0: one TELEMETRY per SET_DUTY.")
-@click.option("--watchdog", type=click.FloatRange(0.0, 65.535), default=0.25, show_default=True,
-              help="Board watchdog timeout to configure (s); 0 disables it (bench only).")
+@click.option("--watchdog", type=click.FloatRange(0.0, 65.535), default=DEFAULT_WATCHDOG_S,
+              show_default=True,
+              help="Board watchdog timeout to configure (s), the emulated boards' power-up "
+                   "default too: long enough for a loaded machine, with room for four "
+                   "resends of a lost command; 0 disables it (bench only).")
 @click.option("--connect-timeout", type=click.FloatRange(min=0.0, min_open=True), default=3.0,
               show_default=True, help="How long to wait for the board to answer (s).")
-@click.option("--reply-timeout", type=click.FloatRange(min=0.0, min_open=True), default=0.5,
-              show_default=True, help="Resend the command after this long without telemetry (s).")
+@click.option("--reply-timeout", type=click.FloatRange(min=0.0, min_open=True),
+              default=DEFAULT_REPLY_TIMEOUT_S, show_default=True,
+              help="Resend the command after this long without telemetry (s); shorter than "
+                   "--watchdog, so that one lost frame does not stop the run. After two "
+                   "reply timeouts without telemetry the host sends zero duties until it "
+                   "comes back.")
 @click.option("--on-fault", type=click.Choice(("stop", "reconfigure")), default="stop",
               show_default=True, help="On a board FAULT: stop the run, or clear it and go on.")
 @click.option("--log", "log_path", type=click.Path(dir_okay=False, path_type=Path), default=None,
@@ -108,7 +121,9 @@ def drive(link, port, ready_file, ready_timeout, baud, controller, controller_op
 
     Handshake (IDENTIFY, CONFIGURE), then one SET_DUTY per TELEMETRY from the chosen
     controller, for DURATION seconds of board time, ending with zero duties. The same
-    station runs over both links; only the frames on the wire differ."""
+    station runs over both links; only the frames on the wire differ. SIGINT, SIGTERM
+    and SIGHUP end the run the same way (zero duties, summary, whole log) with exit
+    status 128 + the signal's number (130 for Ctrl-C)."""
     from rover_hil.host.session import (
         LinkSpec,
         SessionError,
@@ -116,6 +131,7 @@ def drive(link, port, ready_file, ready_timeout, baud, controller, controller_op
         run_station,
         wait_for_ready_file,
     )
+    from rover_hil.host.shutdown import Interrupted, StopSignals
 
     can_config = can_config_from(can_kwargs)
     if port is not None and ready_file is not None:
@@ -139,20 +155,27 @@ def drive(link, port, ready_file, ready_timeout, baud, controller, controller_op
     config = _station_config(telemetry_rate_hz=telemetry_rate, watchdog_timeout_s=watchdog,
                              connect_timeout_s=connect_timeout, reply_timeout_s=reply_timeout,
                              give_up_s=max(5.0, 4 * reply_timeout), on_fault=on_fault)
+    stops = StopSignals()
     try:
-        if ready_file is not None:
-            info = wait_for_ready_file(ready_file, ready_timeout)
-            spec = link_from_ready(info, link, baud=baud, can=can_config)
-        elif link == "can":
-            spec = LinkSpec("can", can=can_config)
-        else:
-            if can_config.any_given:
-                raise click.UsageError("the --can-* options need --link can")
-            spec = LinkSpec("serial", port, baud or 115_200)
-        summary = run_station(spec, controller=chosen, duration_s=duration, log_path=log_path,
-                              station_config=config, progress=show_progress)
+        with stops:
+            if ready_file is not None:
+                info = wait_for_ready_file(ready_file, ready_timeout)
+                spec = link_from_ready(info, link, baud=baud, can=can_config)
+            elif link == "can":
+                spec = LinkSpec("can", can=can_config)
+            else:
+                if can_config.any_given:
+                    raise click.UsageError("the --can-* options need --link can")
+                spec = LinkSpec("serial", port, baud or 115_200)
+            summary = run_station(spec, controller=chosen, duration_s=duration,
+                                  log_path=log_path, station_config=config,
+                                  progress=show_progress, stops=stops)
     except SessionError as exc:
         raise click.ClickException(str(exc)) from None
+    except Interrupted as exc:
+        end_progress_line()
+        click.echo(f"interrupted by {exc} before the run started", err=True)
+        sys.exit(exc.exit_code)
     finally:
         end_progress_line()
     if as_json:
@@ -163,7 +186,7 @@ def drive(link, port, ready_file, ready_timeout, baud, controller, controller_op
         raise click.ClickException(f"the board reported a fault ({summary['fault']['fault_flags']}): "
                                    "the run stopped")
     if summary["stopped_by"] == "interrupted":
-        sys.exit(130)
+        sys.exit(128 + (stops.signum or 2))
 
 
 commands = [drive]

@@ -49,8 +49,10 @@ from .can_options import can_bus_options, can_config_from
 @click.option("--telemetry-rate", type=click.FloatRange(min=0.0, max=1000.0), default=None,
               help="Power-up telemetry rate (Hz): default 50 in realtime, 0 in lockstep; the "
                    "host's CONFIGURE sets it.")
-@click.option("--watchdog", type=click.FloatRange(min=0.0, max=65.535), default=0.25,
-              show_default=True, help="Power-up watchdog timeout (s); CONFIGURE sets it.")
+@click.option("--watchdog", type=click.FloatRange(min=0.0, max=65.535),
+              default=BoardConfig.watchdog_timeout_s, show_default=True,
+              help="Power-up watchdog timeout (s), the same as drive's default; CONFIGURE "
+                   "sets it.")
 @click.option("--response-time", type=click.FloatRange(min=0.0, max=1.0),
               default=BoardConfig.response_time_s, show_default=True,
               help="Paced: the firmware's time (s) from a command's last byte to its answer's "

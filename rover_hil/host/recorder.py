@@ -7,7 +7,11 @@ Log format (CSV, one header line, then one row per event, in the order they happ
   a fresh emulator each time, the same drive options, no watchdog trip or resend):
   compare logs without it. Rows are in board-time order, keyed by ``cycle`` and ``time_s``.
 - ``direction``: ``tx`` (host → board), ``rx`` (board → host), or ``event`` (a station
-  event: ``reply_timeout``, ``late_reply``, ``stale_telemetry``, ``fault_stop``, ``reconfigure``).
+  event: ``reply_timeout``, ``late_reply``, ``stale_telemetry``, ``fault_stop``, ``reconfigure``,
+  ``telemetry_lost``, ``telemetry_resumed``, ``telemetry_time_stuck``, ``board_reset``,
+  ``stop_requested``; docs/resilience.md). A gap in what the board sent is not a row of
+  its own: the next frame's ``seq_gap`` says how many frames are missing before it, and
+  the summary counts them (``seq_gaps``, ``frames_lost``).
 - ``msg_type``: the message name (``TELEMETRY``, ``SET_DUTY``…); blank on error rows.
 - ``seq``: the frame's sequence number.
 - ``seq_gap``: rx frames only: frames missing before this one, by the board's seq.
@@ -102,7 +106,10 @@ class Recorder:
     """Logs what the station receives and sends, and keeps the counts.
 
     Rows are queued by `received`, `sent` and `event` and written by `flush`, so the
-    station can send its command first and write the log while the boards work. Times are
+    station can send its command first and write the log while the boards work; each
+    `flush` also hands the rows to the operating system (the station flushes once per
+    control period), so a host killed outright loses at most the rows of the period it
+    was in, and the file ends with a whole row. Times are
     on ``clock`` (the link's: ``time.monotonic``), logged as seconds since ``start_time``.
     """
 
@@ -207,6 +214,8 @@ class Recorder:
                     for name, value in (extra or {}).items():
                         cells[self._index[name]] = value
                 writer.writerow(cells)
+        if pending:
+            self._stream.flush()
 
     def _extras(self, diagnostics: dict) -> str:
         """The diagnostics that have no column of their own, as a JSON cell."""

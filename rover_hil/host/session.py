@@ -2,13 +2,16 @@
 
 `LinkSpec` says where the boards are (a serial port at a baud rate, or a CAN bus);
 `link_from_ready` reads it from an emulator's ready file, which `wait_for_ready_file`
-waits for. `run_station` opens the link, runs a `Station` with a `Recorder` writing the
-CSV log, and returns the station's summary. User errors are `SessionError`, one sentence
-each; the command line shows them as they are.
+waits for (and refuses when the emulator that wrote it is gone: a stale file's pty may
+belong to another process by now). `run_station` opens the link, runs a `Station` with a
+`Recorder` writing the CSV log, and returns the station's summary; SIGINT, SIGTERM and
+SIGHUP stop it cleanly (`rover_hil.host.shutdown`). User errors are `SessionError`, one
+sentence each; the command line shows them as they are.
 """
 
 from __future__ import annotations
 
+import contextlib
 import json
 import time
 from dataclasses import dataclass, field, replace
@@ -16,8 +19,10 @@ from pathlib import Path
 
 from rover_hil.link.base import LinkError, MessageLink
 from rover_hil.link.can_config import CanConfig
+from rover_hil.link.lifeline import process_gone, process_start_ticks
 
 from .recorder import Recorder
+from .shutdown import StopSignals
 from .station import Station, StationConfig, StationError
 
 
@@ -54,6 +59,7 @@ def wait_for_ready_file(path: Path, timeout_s: float, gone=None) -> dict:
         try:
             info = json.loads(Path(path).read_text())
             if isinstance(info, dict) and isinstance(info.get("port"), str):
+                check_ready_owner(path, info)
                 return info
             raise SessionError(f"{path} is not an emulator's ready file (no port in it)")
         except FileNotFoundError:
@@ -67,6 +73,20 @@ def wait_for_ready_file(path: Path, timeout_s: float, gone=None) -> dict:
         if time.monotonic() > deadline:
             raise SessionError(f"no emulator wrote {path} within {timeout_s:g} s")
         time.sleep(0.005)
+
+
+def check_ready_owner(path: Path, info: dict) -> None:
+    """A ready file whose emulator is gone (killed outright, its file left behind) names a
+    pty that another process may have opened since: `SessionError`. The emulator is the
+    same process when its pid is alive and started when the file says (``pid_start``)."""
+    pid = info.get("pid")
+    if not isinstance(pid, int) or isinstance(pid, bool):
+        return  # not written by an emulator of this harness: nothing to check
+    started = process_start_ticks(pid)
+    recorded = info.get("pid_start")
+    if process_gone(pid) or started is None or (recorded is not None and recorded != started):
+        raise SessionError(f"{path} is stale: the emulator that wrote it (pid {pid}) is no "
+                           "longer running; start the emulator again")
 
 
 def link_from_ready(info: dict, kind: str | None = None, *, baud: int | None = None,
@@ -102,9 +122,21 @@ def diagnostic_names(controller) -> tuple[str, ...]:
 
 
 def run_station(link: LinkSpec, *, controller, duration_s: float, log_path: Path | None = None,
-                station_config: StationConfig | None = None, progress=None) -> dict:
+                station_config: StationConfig | None = None, progress=None,
+                stops: StopSignals | None = None) -> dict:
     """Open the link, run the station for ``duration_s`` of board time, return its summary.
-    A Ctrl-C stops the run with zero duties: ``stopped_by`` is then ``"interrupted"``."""
+    SIGINT, SIGTERM or SIGHUP (``stops``, entered by the caller, or one entered here) stop
+    the run: once it runs, as at the end of its duration (zero duties, their reply waited
+    for, the log to its end); before, with zero duties if the board was identified.
+    ``stopped_by`` is then ``"interrupted"`` and ``stop_request`` the signal's name."""
+    with contextlib.ExitStack() as stack:
+        if stops is None:
+            stops = stack.enter_context(StopSignals())
+        return _run_station(link, controller, duration_s, log_path, station_config, progress,
+                            stops)
+
+
+def _run_station(link, controller, duration_s, log_path, station_config, progress, stops):
     try:
         opened = link.open()
     except LinkError as exc:
@@ -117,14 +149,19 @@ def run_station(link: LinkSpec, *, controller, duration_s: float, log_path: Path
                               progress=progress)
             try:
                 station.connect()
+                stops.on_stop = station.request_stop
+                if stops.name is not None:  # a signal that came during the handshake
+                    station.request_stop(stops.name)
                 summary = station.run(duration_s)
             except StationError as exc:
                 raise SessionError(str(exc)) from None
-            except KeyboardInterrupt:
+            except KeyboardInterrupt as exc:
                 station.abort()
                 summary = station.summary()
                 summary["stopped_by"] = "interrupted"
+                summary["stop_request"] = stops.name or str(exc) or "SIGINT"
             finally:
+                stops.on_stop = None
                 recorder.received(opened.drain())
                 recorder.close()
         finally:
@@ -139,5 +176,5 @@ def run_station(link: LinkSpec, *, controller, duration_s: float, log_path: Path
     return summary
 
 
-__all__ = ["LinkSpec", "SessionError", "diagnostic_names", "link_from_ready", "run_station",
-           "wait_for_ready_file"]
+__all__ = ["LinkSpec", "SessionError", "check_ready_owner", "diagnostic_names",
+           "link_from_ready", "run_station", "wait_for_ready_file"]

@@ -14,8 +14,17 @@ SET_DUTY is answered by one TELEMETRY with the same ``cycle``; a TELEMETRY for a
 cycle is a late reply (logged, not acted on). With a rate > 0 the boards stream, and if
 several TELEMETRY frames arrive together only the newest drives the controller (the
 others are logged as ``stale_telemetry``). If no TELEMETRY comes within the reply timeout
-the last command is sent again (``reply_timeout``); after ``give_up_s`` of silence the run
-fails.
+the last command is sent again (``reply_timeout``): one lost frame costs one reply timeout,
+well inside the watchdog. With no fresh telemetry for ``blind_after_s`` the station is
+blind and falls back to the safe command, zero duties, resent every reply timeout until
+telemetry comes back (``telemetry_lost`` / ``telemetry_resumed`` rows); after
+``give_up_s`` of silence the run fails. A TELEMETRY whose board time does not advance is
+not fresh (``telemetry_time_stuck``). A board that restarts (its sequence numbers or its
+clock jump back) is identified and configured again, and the run goes on with board time
+continuing (``board_reset``). What the station saw goes wrong is in its summary
+(`rover_hil.host.health`) and on the log's event rows; docs/resilience.md.
+
+A stop request (`request_stop`: a signal) ends the loop like the end of the duration.
 
 The run ends after ``duration_s`` of *board* time (simulated time in lockstep), with a
 final SET_DUTY of zero duties (its reply is waited for, with rate 0), so that two
@@ -32,9 +41,9 @@ from protocol import (
     PROTOCOL_VERSION,
     STEER_SETPOINT_FIELDS,
     ErrorCode,
-    FaultFlags,
 )
 from rover_hil.host.control import Controller
+from rover_hil.host.health import Health, error_name
 from rover_hil.host.observation import observation_from
 from rover_hil.host.recorder import Recorder
 from rover_hil.link.base import LinkError, MessageLink
@@ -42,6 +51,11 @@ from rover_hil.link.base import LinkError, MessageLink
 # Reads wait at most this long, always the same: changing a pyserial timeout reconfigures
 # the port (a tcsetattr per call), which would cost the control loop more than it waits.
 POLL_S = 0.02
+# The defaults: the boards' watchdog (emulated boards power up with the same one, see
+# firmware_sim.config), and a reply timeout that lets the host resend a lost command four
+# times before the watchdog trips. docs/resilience.md says why these numbers.
+DEFAULT_WATCHDOG_S = 1.0
+DEFAULT_REPLY_TIMEOUT_S = 0.2
 _TIME_WRAP_S = (1 << 32) / 100_000  # TELEMETRY time_s is a u32 of 10 µs ticks
 
 
@@ -52,10 +66,11 @@ class StationError(Exception):
 @dataclass(frozen=True)
 class StationConfig:
     telemetry_rate_hz: float = 0.0
-    watchdog_timeout_s: float = 0.25
+    watchdog_timeout_s: float = DEFAULT_WATCHDOG_S
     connect_timeout_s: float = 3.0
     identify_retry_s: float = 0.5
-    reply_timeout_s: float = 0.5
+    reply_timeout_s: float = DEFAULT_REPLY_TIMEOUT_S
+    blind_after_s: float | None = None  # default: two reply timeouts
     give_up_s: float = 5.0
     on_fault: str = "stop"  # or "reconfigure": clear the latched fault and carry on
     steering_rad: tuple[float, float, float, float] = (0.0, 0.0, 0.0, 0.0)
@@ -72,6 +87,13 @@ class StationConfig:
                 raise ValueError(f"{name} must be positive")
         if self.give_up_s <= self.reply_timeout_s:
             raise ValueError("give_up_s must be longer than reply_timeout_s")
+        if 0 < self.watchdog_timeout_s <= self.reply_timeout_s:
+            raise ValueError(f"reply timeout {self.reply_timeout_s:g} s must be shorter than the "
+                             f"watchdog {self.watchdog_timeout_s:g} s, or one lost frame trips it")
+        if self.blind_after_s is None:
+            object.__setattr__(self, "blind_after_s", 2 * self.reply_timeout_s)
+        if not self.blind_after_s > 0:
+            raise ValueError("blind_after_s must be positive")
 
 
 class Station:
@@ -84,6 +106,7 @@ class Station:
         self.controller = controller
         self.recorder = recorder
         self.config = config
+        self.health = Health()
         self.identity: dict | None = None
         self.cycle = 0
         self.control_cycles = 0
@@ -93,6 +116,7 @@ class Station:
         self.stale_telemetry = 0
         self.reconfigurations = 0
         self.stopped_by: str | None = None
+        self.stop_request: str | None = None
         self._reconfigured_seq: int | None = None
         self.fault: dict | None = None
         self.first_time_s: float | None = None
@@ -104,6 +128,12 @@ class Station:
         self._wall_end: float | None = None
         self._last_duties = [0.0] * 4
         self._steering = tuple(float(s) for s in config.steering_rad)
+        self._restarts_seen = 0
+
+    def request_stop(self, reason: str) -> None:
+        """Ask a running loop to stop as at the end of its duration (safe from a signal
+        handler: it only sets a flag the loop reads every turn)."""
+        self.stop_request = self.stop_request or reason
 
     # ---- low level -----------------------------------------------------------------------
 
@@ -133,14 +163,19 @@ class Station:
 
     def connect(self) -> dict:
         """IDENTIFY then CONFIGURE; returns the board's identity."""
-        config, recorder, link = self.config, self.recorder, self.link
         try:
             # A board that streams may be mid-frame: its tail is not a link error.
-            link.flush_input()
+            self.link.flush_input()
         except LinkError as exc:
             raise StationError(str(exc)) from None
         self._wall_start = time.monotonic()
-        deadline = self._wall_start + config.connect_timeout_s
+        self._identify()
+        self._configure()
+        return self.identity
+
+    def _identify(self) -> None:
+        config, recorder, link = self.config, self.recorder, self.link
+        deadline = time.monotonic() + config.connect_timeout_s
         next_try = 0.0
         identity = None
         while identity is None:
@@ -163,8 +198,7 @@ class Station:
             raise StationError(f"the board on {link.name} speaks protocol version "
                                f"{identity['protocol_version']}, this host {PROTOCOL_VERSION}")
         self.identity = identity
-        self._configure()
-        return identity
+        self._restarts_seen = recorder.sequence.backward_jumps
 
     def _configure(self) -> None:
         config, recorder = self.config, self.recorder
@@ -182,7 +216,7 @@ class Station:
                         return
                     if frame.msg_type == "NACK" and f["rejected_seq"] == seq:
                         recorder.flush()
-                        code = _error_name(f["error_code"])
+                        code = error_name(f["error_code"])
                         raise StationError(
                             f"the board rejected CONFIGURE (telemetry {config.telemetry_rate_hz:g} Hz, "
                             f"watchdog {config.watchdog_timeout_s:g} s): {code}")
@@ -193,11 +227,20 @@ class Station:
 
     # ---- the loop ------------------------------------------------------------------------
 
-    def _board_time(self, raw_s: float) -> float:
-        if self._raw_last_time_s is not None and raw_s < self._raw_last_time_s - _TIME_WRAP_S / 2:
-            self._time_offset_s += _TIME_WRAP_S
+    def _board_time(self, raw_s: float) -> float | None:
+        """Board time, unwrapped; None when the board's clock went back (it restarted)."""
+        last = self._raw_last_time_s
+        if last is not None and raw_s < last:
+            if raw_s < last - _TIME_WRAP_S / 2:
+                self._time_offset_s += _TIME_WRAP_S
+            else:
+                return None
         self._raw_last_time_s = raw_s
         return raw_s + self._time_offset_s
+
+    def _board_restarted(self) -> bool:
+        """Whether the board's sequence numbers jumped back since it was identified."""
+        return self.recorder.sequence.backward_jumps != self._restarts_seen
 
     def run(self, duration_s: float, max_cycles: int | None = None) -> dict:
         """Control for ``duration_s`` of board time (or ``max_cycles``); return the summary."""
@@ -205,7 +248,8 @@ class Station:
             self.connect()
         if not duration_s > 0 and max_cycles is None:
             raise ValueError("give a positive duration or max_cycles")
-        config, recorder, controller = self.config, self.recorder, self.controller
+        config, recorder, controller, health = (self.config, self.recorder, self.controller,
+                                                self.health)
         lockstep_replies = config.telemetry_rate_hz == 0
         controller.reset()
         self._set_duty(self._last_duties)  # start the exchange (answered with rate 0)
@@ -213,11 +257,14 @@ class Station:
         last_progress = time.monotonic()
         reply_deadline = last_progress + config.reply_timeout_s
         try:
-            while True:
+            while self.stop_request is None:
                 frames = self._read(POLL_S)
                 latest = None
                 for frame in frames:
                     kind = frame.msg_type
+                    if self._board_restarted():
+                        latest = None
+                        break
                     if kind == "TELEMETRY":
                         self.telemetry_rx += 1
                         if lockstep_replies and frame.fields["cycle"] != self.cycle:
@@ -228,8 +275,12 @@ class Station:
                             self.stale_telemetry += 1
                             recorder.event("stale_telemetry", fields={"cycle": latest.fields["cycle"]})
                         latest = frame
-                    elif kind == "FAULT" or (kind == "NACK" and frame.fields["error_code"]
-                                             == ErrorCode.BAD_STATE and self._fresh(frame)):
+                    elif kind == "FAULT" or kind == "NACK":
+                        if kind == "NACK":
+                            code = frame.fields["error_code"]
+                            health.nack(code)
+                            if code != ErrorCode.BAD_STATE or not self._fresh(frame):
+                                continue
                         self._on_fault(frame)
                         if self.stopped_by:
                             return self.summary()
@@ -237,8 +288,26 @@ class Station:
                         last_progress = time.monotonic()
                         reply_deadline = last_progress + config.reply_timeout_s
                         break
+                time_s = None
                 if latest is not None:
                     time_s = self._board_time(latest.fields["time_s"])
+                    if time_s is not None and self.last_time_s is not None \
+                            and time_s <= self.last_time_s:
+                        health.time_stuck += 1
+                        recorder.event("telemetry_time_stuck",
+                                       fields={"cycle": latest.fields["cycle"]})
+                        latest = None
+                if self._board_restarted() or (latest is not None and time_s is None):
+                    self._resynchronise()
+                    latest = None
+                    last_progress = time.monotonic()
+                    reply_deadline = last_progress + config.reply_timeout_s
+                if latest is not None:
+                    now = time.monotonic()
+                    if health.blind:
+                        health.blind = False
+                        recorder.event("telemetry_resumed", fields={"cycle": self.cycle})
+                    health.gap(now - last_progress)
                     if self.first_time_s is None:
                         self.first_time_s = time_s
                     self.last_time_s = time_s
@@ -246,7 +315,7 @@ class Station:
                             (max_cycles is not None and self.control_cycles >= max_cycles))
                     if done:
                         break
-                    if self.progress is not None and time.monotonic() >= self._next_progress_wall_s:
+                    if self.progress is not None and now >= self._next_progress_wall_s:
                         self.progress(time_s - self.first_time_s, duration_s)
                         self._next_progress_wall_s = time.monotonic() + 1.0
                     previous = self._previous_time_s
@@ -260,21 +329,46 @@ class Station:
                     self._last_duties = duties
                     last_progress = time.monotonic()
                     reply_deadline = last_progress + config.reply_timeout_s
-                elif time.monotonic() >= reply_deadline:
-                    if time.monotonic() - last_progress >= config.give_up_s:
+                elif (now := time.monotonic()) >= reply_deadline:
+                    silent_s = now - last_progress
+                    if silent_s >= config.give_up_s:
                         recorder.flush()
                         raise StationError(f"the board on {self.link.name} stopped answering: "
                                            f"no telemetry for {config.give_up_s:g} s")
                     self.reply_timeouts += 1
                     recorder.event("reply_timeout", fields={"cycle": self.cycle})
+                    if silent_s >= config.blind_after_s and not health.blind:
+                        # Blind: no command but the safe one until telemetry comes back.
+                        health.blind = True
+                        health.telemetry_lost += 1
+                        recorder.event("telemetry_lost", fields={"cycle": self.cycle})
+                    if health.blind:
+                        health.gap(silent_s)
+                        health.safe_commands += 1
+                        self._last_duties = [0.0] * 4
                     self._set_duty(self._last_duties)
                     reply_deadline = time.monotonic() + config.reply_timeout_s
                 recorder.flush()
+            if self.stop_request is not None:
+                self.stopped_by = "interrupted"
+                recorder.event("stop_requested")
             self._stop(lockstep_replies)
         finally:
             self._wall_end = time.monotonic()
             recorder.flush()
         return self.summary()
+
+    def _resynchronise(self) -> None:
+        """The board restarted: identify and configure it again, then go on from the last
+        command, board time continuing where it was."""
+        self.health.board_resets += 1
+        self.recorder.event("board_reset", fields={"cycle": self.cycle})
+        self._identify()
+        self._configure()
+        self._time_offset_s = self.last_time_s or 0.0
+        self._raw_last_time_s = None
+        self._set_duty(self._last_duties)
+        self.recorder.flush()
 
     def _checked(self, duties) -> list[float]:
         """The controller's four duties, each a finite number in [−1, 1] (the wire's range;
@@ -323,8 +417,7 @@ class Station:
     def _on_fault(self, frame) -> None:
         f = frame.fields
         if frame.msg_type == "FAULT":
-            flags = FaultFlags(f["fault_flags"])
-            what = "+".join(m.name for m in FaultFlags if m in flags) or str(int(flags))
+            what = self.health.fault(f["fault_flags"])
             self.fault = {"fault_flags": what, "wheel_mask": f["wheel_mask"], "time_s": f["time_s"],
                           "cycle": f["cycle"]}
         else:
@@ -333,8 +426,7 @@ class Station:
         if self.config.on_fault == "stop":
             self.stopped_by = f"fault: {what}"
             self.recorder.event("fault_stop")
-            self._wall_end = time.monotonic()
-            self.recorder.flush()
+            self.abort()  # zero duties: the board has stopped the wheels, and they stay so
             return
         self.reconfigurations += 1
         self.recorder.event("reconfigure")
@@ -354,6 +446,8 @@ class Station:
             "port": self.link.name,
             "controller": self.controller.name,
             "telemetry_rate_hz": self.config.telemetry_rate_hz,
+            "watchdog_timeout_s": self.config.watchdog_timeout_s,
+            "reply_timeout_s": self.config.reply_timeout_s,
             "board": self.identity,
             "control_cycles": self.control_cycles,
             "telemetry_rx": self.telemetry_rx,
@@ -366,19 +460,18 @@ class Station:
             "stale_telemetry": self.stale_telemetry,
             "reconfigurations": self.reconfigurations,
             "stopped_by": self.stopped_by or "duration",
+            "stop_request": self.stop_request,
             "fault": self.fault,
+            "controller_health": self.controller.health(),
         })
+        summary.update(self.health.summary(summary))
+        summary["problems"] += [f"{k.replace('_', ' ')}: {v}"
+                                for k, v in summary["controller_health"].items() if v]
         usage = self.link.usage(board_time_s=duration, wall_time_s=wall)
         if usage is not None:
             summary["bus"] = usage
         return summary
 
 
-def _error_name(code: int) -> str:
-    try:
-        return ErrorCode(code).name
-    except ValueError:
-        return f"error code {code}"
-
-
-__all__ = ["Station", "StationConfig", "StationError"]
+__all__ = ["DEFAULT_REPLY_TIMEOUT_S", "DEFAULT_WATCHDOG_S", "Station", "StationConfig",
+           "StationError"]

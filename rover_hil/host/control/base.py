@@ -27,3 +27,8 @@ class Controller(ABC):
     def diagnostics(self) -> dict[str, float]:
         """Named internal values for the log (SI units in the names)."""
         return {}
+
+    def health(self) -> dict[str, int]:
+        """What went wrong for the controller over the run (counts; zero is fine), for the
+        station's summary: e.g. how often its velocity source was lost."""
+        return {}

@@ -132,6 +132,9 @@ class SlipController(Controller):
         self.duty = np.clip(wanted, self.duty - step, self.duty + step)
         return self.duty.copy()
 
+    def health(self) -> dict[str, int]:
+        return self.estimator.velocity.health()
+
     def diagnostics(self) -> dict[str, float]:
         out = {"load_estimate_N": float(self.load_estimate_N),
                "regulating": float(self.mode == "regulating"),

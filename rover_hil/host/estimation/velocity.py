@@ -1,7 +1,11 @@
 """The rover's travel velocity, three ways — the quantity slip estimation hinges on.
 
 - ``external``: the paper's experiment measured it with an external sensor; the board
-  forwards that reading, flagged as not on-board.
+  forwards that reading, flagged as not on-board. When a frame flags it invalid (the
+  sensor is lost), the estimate falls back to the ``fused`` one below, which runs beside
+  it on every frame for that purpose, and comes back to the sensor with its next valid
+  reading; `ExternalVelocity.health` counts the losses and the frames that used the
+  fallback (the station's summary shows them).
 - ``imu``: what the paper proposes for on-board use: integrate the forward
   accelerometer after removing gravity with the inclinometer,
   v̇ = f_x − g·sin(pitch). Integration drifts, so the estimator (1) learns the
@@ -51,6 +55,10 @@ class VelocityEstimator(ABC):
     def update(self, observation: Observation, dt_s: float) -> float:
         """Travel velocity (m/s) after this telemetry frame."""
 
+    def health(self) -> dict[str, int]:
+        """What went wrong with this source over the run (counts), for the summary."""
+        return {}
+
     def _forward_acceleration(self, observation: Observation) -> float:
         return float(observation.accel_m_s2[0]) - GRAVITY_M_S2 * np.sin(observation.incline_pitch_rad)
 
@@ -61,11 +69,32 @@ class VelocityEstimator(ABC):
 class ExternalVelocity(VelocityEstimator):
     name = "external"
 
+    def __init__(self, wheel_radius_m: float = 0.09):
+        self.fallback = FusedVelocity(wheel_radius_m)
+        super().__init__(wheel_radius_m)
+
+    def reset(self) -> None:
+        super().reset()
+        self.fallback.reset()
+        self.using_fallback = False
+        self.losses = 0
+        self.fallback_frames = 0
+
     def update(self, observation: Observation, dt_s: float) -> float:
-        # An invalid reading keeps the last one: the sensor drops out, the rover does not stop.
+        estimate = self.fallback.update(observation, dt_s)
         if observation.external_velocity_m_s is not None:
+            self.using_fallback = False
             self.velocity_m_s = float(observation.external_velocity_m_s)
+        else:  # the sensor is lost: the IMU and odometry estimate stands in for it
+            self.losses += not self.using_fallback
+            self.using_fallback = True
+            self.fallback_frames += 1
+            self.velocity_m_s = estimate
         return self.velocity_m_s
+
+    def health(self) -> dict[str, int]:
+        return {"external_velocity_lost": self.losses,
+                "velocity_fallback_frames": self.fallback_frames}
 
 
 class ImuVelocity(VelocityEstimator):
