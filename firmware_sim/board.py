@@ -302,12 +302,18 @@ class Board:
     def _trip_watchdog(self, now: float) -> None:
         if not self.lockstep:
             self._sync(now)
+        self.counters.watchdog_trips += 1
+        self.report_fault(FaultFlags.WATCHDOG)
+
+    def report_fault(self, flags: FaultFlags) -> None:
+        """Duties to 0, latched as a watchdog trip is (SET_DUTY NACKed BAD_STATE until a
+        CONFIGURE), and one FAULT for all wheels. DRIVER_FAULT: the plant (the drivers and
+        sensors) stopped answering (`firmware_sim.plant_link`)."""
         self.output.force_zero()
         self.watchdog.trip()
-        self.counters.watchdog_trips += 1
         self.counters.faults_tx += 1
         self._send("FAULT", {"time_s": wire_time(self.time_s), "cycle": self.last_cycle,
-                             "fault_flags": int(FaultFlags.WATCHDOG), "wheel_mask": _ALL_WHEELS})
+                             "fault_flags": int(flags), "wheel_mask": _ALL_WHEELS})
 
     # ---- messages out --------------------------------------------------------------------
 

@@ -3,9 +3,12 @@
 `serve` is what ``rover-hil emulate`` runs. It opens the boards' link (`open_boards_link`:
 a new pty, a given serial port, or a CAN bus), starts the plant process (its start-up,
 the physics' compilation, is the slow part), waits for it, writes the ready file and then
-runs `Emulator` until SIGINT or SIGTERM, when it stops the plant and reaps it: the plant
-never outlives the boards (it also ends by itself when its stdin closes, should the
-boards be killed outright).
+runs `Emulator` until SIGINT, SIGTERM or SIGHUP, when it stops the plant and reaps it:
+the plant never outlives the boards (it also ends by itself when its stdin closes, and
+gets SIGTERM when the boards die, should they be killed outright). A signal works at any
+moment, also while the boards wait for a stalled plant (`firmware_sim.plant_link`: the
+boards report it as a DRIVER_FAULT) or start one. In lockstep a new host session starts
+the scenario again (`firmware_sim.sessions`).
 
 On a pty the link paces the boards' bytes at the baud rate and mimics a host at another
 baud rate (`rover_hil.link.pacing`, `rover_hil.link.uart`); on a real serial port the UART
@@ -24,10 +27,12 @@ import time
 from dataclasses import dataclass, field
 from pathlib import Path
 
+from protocol import FaultFlags
 from protocol.budget import can_budget
 from protocol.can import BOARD, DEFAULT_BITRATE
 from rover_hil.link.base import LinkError
 from rover_hil.link.can_config import CanConfig
+from rover_hil.link.lifeline import process_start_ticks
 from rover_hil.link.pacing import LinePacer
 from rover_hil.link.pty import PtyPort
 from rover_hil.link.serial import SerialLink
@@ -37,6 +42,7 @@ from rover_hil.link.uart import BaudMismatch
 from .board import Board, wire_telemetry_limit_hz
 from .config import BoardConfig
 from .plant_link import PlantError, PlantLink
+from .sessions import needs_plant, session_truth_log, starts_new_session
 
 IDLE_WAKEUP_S = 0.05  # longest the loop sleeps: how soon it notices a stop request
 
@@ -53,11 +59,23 @@ class Emulator:
     """The boards' loop, the same for any link: timers, then what the link received."""
 
     def __init__(self, link, config: BoardConfig, plant, *, max_telemetry_rate_hz=None,
-                 clock=time.monotonic):
+                 clock=time.monotonic, new_plant=None, plant_ready=None):
         self.link = link
         self._clock = clock  # the wall clock; a test steps its own
         self.stop_requested = False
-        self.board = Board(config, plant, link, clock(), max_telemetry_rate_hz=max_telemetry_rate_hz)
+        self.config = config
+        self.max_telemetry_rate_hz = max_telemetry_rate_hz
+        self.new_plant = new_plant  # lockstep: a fresh plant for a new host session,
+        self.plant_ready = plant_ready  # started at once and waited for when needed
+        self.board = self._boards(plant)
+
+    def _boards(self, plant) -> Board:
+        board = Board(self.config, plant, self.link, self._clock(),
+                      max_telemetry_rate_hz=self.max_telemetry_rate_hz)
+        if hasattr(plant, "on_stall"):  # a plant process that stops answering is a fault
+            plant.on_stall = lambda: board.watchdog.latched or board.report_fault(
+                FaultFlags.DRIVER_FAULT)
+        return board
 
     def run(self) -> None:
         board, link, clock = self.board, self.link, self._clock
@@ -66,6 +84,11 @@ class Emulator:
             board.poll(now)
             deadline = min(board.next_deadline(), now + IDLE_WAKEUP_S)
             for arrived_at, item in link.poll(max(0.0, deadline - clock())):
+                if self.new_plant is not None and starts_new_session(board, item):
+                    self.board = board = self._boards(self.new_plant())
+                if not getattr(board.plant, "ready", True) and needs_plant(item):
+                    self.plant_ready()  # the new session's plant is still starting
+                    arrived_at = clock()  # the command is taken now: the watchdog too
                 board.receive(item, arrived_at)
 
     def stats(self) -> dict:
@@ -182,7 +205,10 @@ def _write_json_atomically(path: str, payload: dict) -> None:
 
 
 def serve(config: BoardConfig, options: ServeOptions, announce=print) -> dict:
-    """Run the boards until SIGINT/SIGTERM; return the final statistics."""
+    """Run the boards until SIGINT/SIGTERM/SIGHUP; return the final statistics."""
+    if options.ready_file:  # one left by an emulator killed outright names a dead pty
+        with contextlib.suppress(FileNotFoundError):
+            Path(options.ready_file).unlink()
     if options.truth_log:
         folder = Path(options.truth_log).resolve().parent
         if not folder.is_dir():
@@ -193,24 +219,55 @@ def serve(config: BoardConfig, options: ServeOptions, announce=print) -> dict:
     def on_signal(signum, _frame):
         if phase == "running" and emulator is not None:
             emulator.stop_requested = True
+            if plant is not None and plant.busy:  # waiting for a stalled plant: do not
+                raise _Shutdown(signum)
         elif phase == "starting":
             raise _Shutdown(signum)
         # stopping: already on the way out; a second signal must not cut the clean-up short
 
-    previous = {s: signal.signal(s, on_signal) for s in (signal.SIGINT, signal.SIGTERM)}
+    previous = {s: signal.signal(s, on_signal)
+                for s in (signal.SIGINT, signal.SIGTERM, signal.SIGHUP)}
     reduce_timer_slack()
     plant = boards = None
     stats: dict = {}
     try:
         # The link first: it fails fast (missing, busy), the plant's start-up is slow.
         boards = open_boards_link(options, config.time_mode == "lockstep")
+        session = 1
+
+        def new_session() -> PlantLink:
+            """The next session's plant, started (its HELLO is waited for by `ready`)."""
+            nonlocal session, plant
+            plant.close()
+            plant = None
+            session += 1
+            truth = session_truth_log(options.truth_log, session)
+            plant = PlantLink(terrain=options.terrain, suspension=options.suspension,
+                              dt_s=options.plant_dt_s, model=options.model, truth_log=truth)
+            info.update(plant_pid=plant.pid, session=session, truth_log=truth)
+            if options.ready_file:
+                _write_json_atomically(options.ready_file, info)
+            announce(f"new host session {session}: the scenario starts again (plant pid "
+                     f"{plant.pid}, truth log {truth})")
+            return plant
+
+        def ready() -> None:
+            nonlocal phase
+            phase = "starting"  # a signal now ends the emulator at once
+            plant.wait_ready(options.plant_start_timeout_s)
+            phase = "running"
+
         plant = PlantLink(terrain=options.terrain, suspension=options.suspension,
                           dt_s=options.plant_dt_s, truth_log=options.truth_log,
                           model=options.model)
-        plant.wait_ready(options.plant_start_timeout_s)
+        ready()
+        phase = "starting"
         emulator = Emulator(boards.link, config, plant,
-                            max_telemetry_rate_hz=boards.max_telemetry_rate_hz)
-        info = {**boards.reach, "pid": os.getpid(), "plant_pid": plant.pid,
+                            max_telemetry_rate_hz=boards.max_telemetry_rate_hz,
+                            new_plant=new_session if config.time_mode == "lockstep" else None,
+                            plant_ready=ready)
+        info = {**boards.reach, "pid": os.getpid(), "pid_start": process_start_ticks(os.getpid()),
+                "session": session, "plant_pid": plant.pid,
                 "paced": boards.paced, "time_mode": config.time_mode, "seed": config.seed,
                 "terrain": options.terrain_name, "truth_log": options.truth_log,
                 "model": options.model, "wheel_model": options.model_description}
@@ -238,6 +295,7 @@ def serve(config: BoardConfig, options: ServeOptions, announce=print) -> dict:
         if plant is not None:
             plant.close()
             stats["plant_exit_code"] = plant.process.returncode
+            stats["plant_stalls"] = plant.stalls
         if boards is not None:
             boards.link.close()
         if options.ready_file:

@@ -72,7 +72,11 @@ from .can_options import can_bus_options, can_config_from
 def emulate(link, use_pty, port, baud, pace, lockstep, terrain, scenario, suspension, seed,
             control_period, telemetry_rate, watchdog, response_time, truth_log,
             ready_file, stats_file, model, as_json, **can_kwargs):
-    """Emulated rover boards and the plant behind them, until SIGINT or SIGTERM."""
+    """Emulated rover boards and the plant behind them, until SIGINT, SIGTERM or SIGHUP.
+
+    In --lockstep a new host session (an IDENTIFY after the plant has moved) starts the
+    scenario again: a fresh plant at board time 0, its truth log in TRUTH.N.csv for
+    session N."""
     can_config = can_config_from(can_kwargs)
     if use_pty and port:
         raise click.UsageError("give either --pty or --port, not both")
@@ -102,7 +106,9 @@ def emulate(link, use_pty, port, baud, pace, lockstep, terrain, scenario, suspen
         raise click.ClickException(str(exc)) from None
     if as_json:
         click.echo(json.dumps(stats))
-    elif stats:
+    elif "board" not in stats:  # a signal during start-up: the boards never ran
+        click.echo("stopped during start-up")
+    else:
         board = stats["board"]
         click.echo(f"stopped: {board['frames_rx']} frames in, {board['frames_tx']} out, "
                    f"board time {stats['board_time_s']:.3f} s")

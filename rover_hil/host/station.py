@@ -255,7 +255,9 @@ class Station:
         self._set_duty(self._last_duties)  # start the exchange (answered with rate 0)
         recorder.flush()
         last_progress = time.monotonic()
-        reply_deadline = last_progress + config.reply_timeout_s
+        # The first reply may take as long as the handshake (emulated boards starting a new
+        # session's plant): the watchdog is not armed before the first command arrives.
+        reply_deadline = last_progress + max(config.reply_timeout_s, config.connect_timeout_s)
         try:
             while self.stop_request is None:
                 frames = self._read(POLL_S)
