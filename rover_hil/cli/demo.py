@@ -7,6 +7,8 @@ plant in a child process, the host station in this one, over a real pty in locks
 from __future__ import annotations
 
 import json
+import signal
+import sys
 import time
 from pathlib import Path
 
@@ -44,7 +46,12 @@ def demo(out_dir, scenario_name, velocity_source, slip_target, seed, pace, link,
     rest, accelerates on level sand, then meets a slope. Writes, per controller,
     link.csv (every frame) and truth.csv (the plant's ground truth) under
     OUT/speed and OUT/slip, and fig12.png (slip vs time), panels.png (duty, wheel
-    speed, travel speed, sinkage, position), summary.md and summary.json into OUT."""
+    speed, travel speed, sinkage, position), summary.md and summary.json into OUT.
+    --velocity-source and --slip-target apply to the slip run. SIGINT, SIGTERM or SIGHUP
+    stop the demo: the current run ends with zero duties, no other run starts, no table
+    or plot is written, and the exit status is 128 + the signal's number (130 for
+    Ctrl-C)."""
+    from rover_hil.host.shutdown import Interrupted, StopSignals
     from rover_hil.reports.traction import (
         format_table,
         plot_fig12,
@@ -66,17 +73,28 @@ def demo(out_dir, scenario_name, velocity_source, slip_target, seed, pace, link,
     summaries, truths = {}, {}
     for name in ("speed", "slip"):
         click.echo(f"{scenario.name}: {name} control ...", err=True)
-        controller = controller_from(name, scenario, slip_target=slip_target,
-                                     velocity_source=velocity_source)
+        slip_only = ({"slip_target": slip_target, "velocity_source": velocity_source}
+                     if name == "slip" else {})
+        controller = controller_from(name, scenario, **slip_only)
         label = f"  {name:5s} "
+        stops = StopSignals()
         try:
-            summaries[name], truths[name] = run_scenario(
-                out_dir / name, scenario, controller, seed=seed, pace=pace, link=link,
-                progress=lambda done, total, label=label: show_progress(done, total, label))
+            with stops:
+                summaries[name], truths[name] = run_scenario(
+                    out_dir / name, scenario, controller, seed=seed, pace=pace, link=link,
+                    progress=lambda done, total, label=label: show_progress(done, total, label),
+                    stops=stops)
         except RunError as exc:
             raise click.ClickException(str(exc)) from None
+        except Interrupted:
+            truths[name] = None
         finally:
             end_progress_line()
+        if truths[name] is None:  # interrupted: nothing partial is shown as whole
+            click.echo(f"interrupted by {stops.name or 'SIGINT'} during the {name} run: it "
+                       f"stopped with zero duties; no table or plots written (its logs are in "
+                       f"{out_dir / name})", err=True)
+            sys.exit(128 + (stops.signum or signal.SIGINT))
     start_x = scenario.terrain.get("start_x_m")
     onset = slope_start_time_s(truths["speed"], start_x) if start_x is not None else None
     title = f"{scenario.name}: {scenario.description}"

@@ -114,7 +114,7 @@ def controller_from(name: str, scenario=None, *, slip_target: float | None = Non
             kwargs["target_slip"] = slip_target
         if velocity_source is not None:
             kwargs["estimator"] = velocity_source
-    elif slip_target is not None or velocity_source not in (None, "external"):
+    elif slip_target is not None or velocity_source is not None:
         raise click.UsageError("--slip-target and --velocity-source apply to --controller slip")
     kwargs.update(_controller_kwargs(options))
     return _build_controller(name, kwargs)

@@ -5,7 +5,10 @@ an emulated SLCAN adapter), in lockstep.
 `start_emulator` starts the boards and waits for their ready file, `stop_emulator` stops
 them and checks that their plant went with them, `run_scenario` does one controller on one
 scenario and adds the ground truth's metrics to the station's summary. Errors are
-`RunError`, one sentence each.
+`RunError`, one sentence each. The emulator dies with this process, however it ends
+(`rover_hil.link.lifeline.die_with_parent`), and takes its plant with it. A stop signal
+(``stops``, `rover_hil.host.shutdown`) ends the run cleanly; its summary then says
+``stopped_by: interrupted`` and no truth metrics are computed from the cut-short run.
 """
 
 from __future__ import annotations
@@ -18,28 +21,14 @@ import sys
 from pathlib import Path
 
 from rover_hil.host.session import SessionError, link_from_ready, run_station, wait_for_ready_file
-from rover_hil.host.station import StationConfig
 from rover_hil.link.can_config import CanConfig
+from rover_hil.link.lifeline import die_with_parent, process_gone
 
 START_TIMEOUT_S = 300.0  # the first start on a machine compiles the plant
 
 
 class RunError(Exception):
     """A run that could not start or finish; one sentence for the user."""
-
-
-def process_gone(pid: int) -> bool:
-    """Whether ``pid`` has exited (a zombie nobody reaped yet has exited all the same)."""
-    try:
-        os.kill(pid, 0)
-    except ProcessLookupError:
-        return True
-    except PermissionError:
-        return False
-    try:
-        return Path(f"/proc/{pid}/stat").read_text().split(") ")[1].startswith("Z")
-    except (OSError, IndexError):
-        return True
 
 
 def start_emulator(out_dir: Path, *, terrain: str, seed: int, pace: bool = False,
@@ -58,7 +47,7 @@ def start_emulator(out_dir: Path, *, terrain: str, seed: int, pace: bool = False
                "--ready-file", str(ready), "--stats-file", str(out_dir / "board-stats.json"), *extra]
     with open(out_dir / "emulator.log", "w") as console:
         process = subprocess.Popen(command, stdout=console, stderr=subprocess.STDOUT,
-                                   stdin=subprocess.DEVNULL)
+                                   stdin=subprocess.DEVNULL, preexec_fn=die_with_parent())
 
     def gone() -> str | None:
         if process.poll() is None:
@@ -71,6 +60,9 @@ def start_emulator(out_dir: Path, *, terrain: str, seed: int, pace: bool = False
     except SessionError as exc:
         stop_emulator(process, None)
         raise RunError(str(exc)) from None
+    except KeyboardInterrupt:  # a stop signal while it starts: it stops too
+        stop_emulator(process, None)
+        raise
 
 
 def stop_emulator(process, info: dict | None, timeout_s: float = 15.0) -> list[int]:
@@ -91,23 +83,22 @@ def stop_emulator(process, info: dict | None, timeout_s: float = 15.0) -> list[i
 
 
 def run_scenario(out_dir: Path, scenario, controller, *, seed: int, pace: bool = False,
-                 link: str = "serial", progress=None) -> tuple[dict, dict]:
+                 link: str = "serial", progress=None, stops=None) -> tuple[dict, dict | None]:
     """``controller`` on ``scenario``: boards and station in separate processes, in lockstep.
     Writes ``link.csv``, ``truth.csv`` (and ``can.log`` over CAN) into ``out_dir``; returns
     the station's summary, with the truth metrics under ``truth``, and the ground truth
-    (`rover_hil.reports.traction.load_truth`)."""
+    (`rover_hil.reports.traction.load_truth`); an interrupted run's summary only, and
+    None."""
     from rover_hil.reports.traction import load_truth, run_metrics
 
     out_dir.mkdir(parents=True, exist_ok=True)
     process, info = start_emulator(out_dir, terrain=scenario.source_arg, seed=seed, pace=pace,
                                    link=link)
     try:
-        # The watchdog is generous: a run is about traction, not about a loaded machine.
         can = CanConfig(log=str(out_dir / "can.log")) if link == "can" else None
         summary = run_station(link_from_ready(info, can=can), controller=controller,
                               duration_s=scenario.duration_s, log_path=out_dir / "link.csv",
-                              station_config=StationConfig(watchdog_timeout_s=2.0),
-                              progress=progress)
+                              progress=progress, stops=stops)
     except SessionError as exc:
         raise RunError(str(exc)) from None
     finally:
@@ -116,6 +107,8 @@ def run_scenario(out_dir: Path, scenario, controller, *, seed: int, pace: bool =
         raise RunError(f"the plant process {orphans} outlived the emulator (killed now)")
     if summary["stopped_by"].startswith("fault"):
         raise RunError(f"the board reported a fault ({summary['fault']['fault_flags']})")
+    if summary["stopped_by"] == "interrupted":
+        return summary, None
     truth = load_truth(out_dir / "truth.csv")
     summary["truth"] = run_metrics(truth)
     return summary, truth
