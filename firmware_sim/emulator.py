@@ -24,6 +24,7 @@ import json
 import os
 import signal
 import time
+from collections import Counter
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -67,6 +68,7 @@ class Emulator:
         self.max_telemetry_rate_hz = max_telemetry_rate_hz
         self.new_plant = new_plant  # lockstep: a fresh plant for a new host session,
         self.plant_ready = plant_ready  # started at once and waited for when needed
+        self._past: Counter[str] = Counter()  # the counters of earlier sessions' boards
         self.board = self._boards(plant)
 
     def _boards(self, plant) -> Board:
@@ -85,6 +87,7 @@ class Emulator:
             deadline = min(board.next_deadline(), now + IDLE_WAKEUP_S)
             for arrived_at, item in link.poll(max(0.0, deadline - clock())):
                 if self.new_plant is not None and starts_new_session(board, item):
+                    self._past.update(board.counters.as_dict())
                     self.board = board = self._boards(self.new_plant())
                 if not getattr(board.plant, "ready", True) and needs_plant(item):
                     self.plant_ready()  # the new session's plant is still starting
@@ -93,10 +96,13 @@ class Emulator:
 
     def stats(self) -> dict:
         board = self.board
+        counters = Counter(board.counters.as_dict())
+        counters.update(self._past)  # the boards' counts over every session
+        sample = board.plant.sample
         return {"link": self.link.kind,
-                "board": {**self.link.counters(), **board.counters.as_dict()},
+                "board": {**self.link.counters(), **counters},
                 "plant_requests": board.plant.requests, "plant_steps": board.plant.steps,
-                "board_time_s": board.time_s}
+                "board_time_s": sample.time_s if sample is not None else 0.0}
 
 
 @dataclass(frozen=True)

@@ -3,8 +3,10 @@
 In lockstep the emulator is a simulation that a host drives one period at a time; a
 second ``rover-hil drive`` against it means a new run of the scenario, not the rest of
 the last one (board time 12.03 s, the rover where the first run left it). A host says it
-is new by its IDENTIFY_REQUEST: one that arrives after the plant has moved starts a new
-session. The emulator then stops the plant (its truth log is complete), starts a fresh
+is new by its first IDENTIFY_REQUEST, which carries sequence number 0 (a host's link
+numbers its messages from 0): one that arrives after the plant has moved starts a new
+session; an IDENTIFY from a host further into its session (resynchronising after a
+board reset, say) does not. The emulator then stops the plant (its truth log is complete), starts a fresh
 one and new boards (board time 0, the same seed: the same sensor noise), and the new
 boards answer the IDENTIFY and the CONFIGURE at once; the plant's start-up (a second or
 more) is waited for when the first message that needs it comes (`needs_plant`), and that
@@ -26,9 +28,11 @@ from protocol import Frame
 
 
 def starts_new_session(board, item) -> bool:
-    """Whether ``item``, just received by ``board``, begins a new host session."""
+    """Whether ``item``, just received by ``board``, begins a new host session: the first
+    message of a host that has just opened its link (sequence number 0) is an
+    IDENTIFY_REQUEST, and the plant has moved since the last session began."""
     return (board.lockstep and type(item) is Frame and item.msg_type == "IDENTIFY_REQUEST"
-            and board.plant.steps > 0)
+            and item.seq == 0 and board.plant.steps > 0)
 
 
 def needs_plant(item) -> bool:

@@ -87,9 +87,6 @@ class StationConfig:
                 raise ValueError(f"{name} must be positive")
         if self.give_up_s <= self.reply_timeout_s:
             raise ValueError("give_up_s must be longer than reply_timeout_s")
-        if 0 < self.watchdog_timeout_s <= self.reply_timeout_s:
-            raise ValueError(f"reply timeout {self.reply_timeout_s:g} s must be shorter than the "
-                             f"watchdog {self.watchdog_timeout_s:g} s, or one lost frame trips it")
         if self.blind_after_s is None:
             object.__setattr__(self, "blind_after_s", 2 * self.reply_timeout_s)
         if not self.blind_after_s > 0:

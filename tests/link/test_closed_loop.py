@@ -113,8 +113,8 @@ def test_the_host_can_disconnect_and_reconnect(emulator, tmp_path):
                    if r["msg_type"] == "TELEMETRY"]
     second_times = [float(r["time_s"]) for r in read_log(tmp_path / "second.csv")
                     if r["msg_type"] == "TELEMETRY"]
-    # The boards kept running between the two hosts: board time goes on.
-    assert second_times[0] > first_times[-1]
+    # A new host on lockstep boards starts the scenario again (firmware_sim.sessions).
+    assert second_times[0] == first_times[0] < first_times[-1]
     assert first["control_cycles"] == second["control_cycles"] == 100
 
     # A host killed in the middle of its run, its command half-sent or not.
@@ -126,7 +126,7 @@ def test_the_host_can_disconnect_and_reconnect(emulator, tmp_path):
     finally:
         victim.send_signal(signal.SIGKILL)
         victim.wait()
-    time.sleep(0.5)  # past the board's watchdog: it trips and latches; the next host clears it
+    time.sleep(1.5)  # past the board's 1 s watchdog: it trips and latches; the next host clears it
     third = _drive(board.port, tmp_path / "third.csv", "--duration", "1")
     assert third["control_cycles"] == 100 and third["faults"] == 0
     stats = (board.stop(), board.stats())[1]["board"]
