@@ -152,9 +152,20 @@ class FusedVelocity(VelocityEstimator):
 
     def reset(self) -> None:
         super().reset()
-        self.state = np.zeros(2)  # velocity, accelerometer bias
-        self.covariance = np.diag([1e-4, 0.05**2])
+        # Velocity and accelerometer bias, and their covariance, as plain floats: the
+        # filter runs on every frame (also behind the external sensor, as its fallback),
+        # and 2×2 numpy arithmetic would cost it ten times as much.
+        self._v = self._b = 0.0
+        self._p00, self._p01, self._p11 = 1e-4, 0.0, 0.05**2
         self._samples = 0
+
+    @property
+    def state(self) -> np.ndarray:
+        return np.array([self._v, self._b])
+
+    @property
+    def covariance(self) -> np.ndarray:
+        return np.array([[self._p00, self._p01], [self._p01, self._p11]])
 
     @property
     def ready(self) -> bool:
@@ -164,28 +175,32 @@ class FusedVelocity(VelocityEstimator):
     def update(self, observation: Observation, dt_s: float) -> float:
         self._samples += 1
         accel = self._forward_acceleration(observation)
-        f = np.array([[1.0, -dt_s], [0.0, 1.0]])
-        self.state = f @ self.state + np.array([accel * dt_s, 0.0])
-        q = np.diag([(self.accel_noise * dt_s) ** 2, (self.bias_walk * dt_s) ** 2])
-        self.covariance = f @ self.covariance @ f.T + q
+        # Predict: v ← v − dt·b + a·dt; P ← F P Fᵀ + Q with F = [[1, −dt], [0, 1]].
+        v = self._v - dt_s * self._b + accel * dt_s
+        p00, p01, p11 = self._p00, self._p01, self._p11
+        p00 = p00 - 2.0 * dt_s * p01 + dt_s * dt_s * p11 + (self.accel_noise * dt_s) ** 2
+        p01 = p01 - dt_s * p11
+        p11 = p11 + (self.bias_walk * dt_s) ** 2
 
-        rims = self.wheel_radius_m * np.asarray(observation.omega_rad_s, dtype=float)
-        odometry = float(rims.min())
-        if self._stopped(observation):
+        omega = observation.omega_rad_s.tolist()
+        odometry = self.wheel_radius_m * min(omega)  # the slowest wheel's rim speed
+        if max(abs(w) for w in omega) < STOPPED_RAD_S:  # every wheel stopped
             noise = 1e-4  # at rest: the velocity is known, and so the bias is learnt
-        elif odometry < self.state[0]:
+        elif odometry < v:
             noise = self.odometry_noise  # the bound is active: faster than every wheel
         else:
             noise = None  # wheels ahead of the estimate may be slipping: no information
-        if noise is not None:
-            h = np.array([1.0, 0.0])
-            innovation = odometry - self.state[0]
-            s = float(h @ self.covariance @ h) + noise**2
-            gain = self.covariance @ h / s
-            self.state = self.state + gain * innovation
-            self.covariance = (np.eye(2) - np.outer(gain, h)) @ self.covariance
-        self.velocity_m_s = float(self.state[0])
-        return self.velocity_m_s
+        b = self._b
+        if noise is not None:  # correct with H = [1, 0]
+            innovation = odometry - v
+            s = p00 + noise**2
+            k0, k1 = p00 / s, p01 / s
+            v, b = v + k0 * innovation, b + k1 * innovation
+            p00, p01, p11 = (1.0 - k0) * p00, (1.0 - k0) * p01, p11 - k1 * p01
+        self._v, self._b = v, b
+        self._p00, self._p01, self._p11 = p00, p01, p11
+        self.velocity_m_s = v
+        return v
 
 
 VELOCITY_SOURCES = {
