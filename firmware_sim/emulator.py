@@ -122,6 +122,7 @@ class ServeOptions:
     can: CanConfig = field(default_factory=CanConfig)
     model: str | None = None  # wheel model.json for the plant (rover-hil discrepancy --out)
     model_description: str = "built-in wheel model (paper dry sand, no effects)"
+    new_host: str = "restart"  # lockstep: a new host session restarts the scenario, or "continue"
 
 
 @dataclass
@@ -240,11 +241,14 @@ def serve(config: BoardConfig, options: ServeOptions, announce=print) -> dict:
         # The link first: it fails fast (missing, busy), the plant's start-up is slow.
         boards = open_boards_link(options, config.time_mode == "lockstep")
         session = 1
+        retired: list[PlantLink] = []  # earlier sessions' plants, told to stop
 
         def new_session() -> PlantLink:
-            """The next session's plant, started (its HELLO is waited for by `ready`)."""
+            """The next session's plant, started (its HELLO is waited for by `ready`); the
+            last one told to stop, and reaped by `ready`, so the IDENTIFY is answered now."""
             nonlocal session, plant
-            plant.close()
+            plant.quit()
+            retired.append(plant)
             plant = None
             session += 1
             truth = session_truth_log(options.truth_log, session)
@@ -261,6 +265,8 @@ def serve(config: BoardConfig, options: ServeOptions, announce=print) -> dict:
             nonlocal phase
             phase = "starting"  # a signal now ends the emulator at once
             plant.wait_ready(options.plant_start_timeout_s)
+            while retired:  # the last session's plant has had the time to finish
+                retired.pop().close()
             phase = "running"
 
         plant = PlantLink(terrain=options.terrain, suspension=options.suspension,
@@ -270,7 +276,8 @@ def serve(config: BoardConfig, options: ServeOptions, announce=print) -> dict:
         phase = "starting"
         emulator = Emulator(boards.link, config, plant,
                             max_telemetry_rate_hz=boards.max_telemetry_rate_hz,
-                            new_plant=new_session if config.time_mode == "lockstep" else None,
+                            new_plant=(new_session if config.time_mode == "lockstep"
+                                       and options.new_host == "restart" else None),
                             plant_ready=ready)
         info = {**boards.reach, "pid": os.getpid(), "pid_start": process_start_ticks(os.getpid()),
                 "session": session, "plant_pid": plant.pid,
@@ -298,6 +305,8 @@ def serve(config: BoardConfig, options: ServeOptions, announce=print) -> dict:
             stats["paced"] = boards.paced
             if boards.extra_stats is not None:
                 boards.extra_stats(stats)
+        for old in retired:
+            old.close()
         if plant is not None:
             plant.close()
             stats["plant_exit_code"] = plant.process.returncode

@@ -119,7 +119,12 @@ class PlantLink:
         if dt_s != self.dt_s:
             raise PlantError(f"the plant runs at dt = {dt_s} s, not the requested {self.dt_s} s")
         self.current_limit_A = current_limit
-        self.sample = self.step([(0, (0.0,) * 4)], (0.0,) * 4)
+        # The first sample (no step) may still be slow: it is part of the start-up.
+        try:
+            self._exchange(pack_step([(0, (0.0,) * 4)], (0.0,) * 4),
+                           max(self.answer_bound_s, deadline - time.monotonic()))
+        except _Stalled:
+            raise self._failure(f"did not start within {timeout_s:g} s") from None
         self.ready = True
 
     def step(self, segments, steering_rad) -> PlantSample:
@@ -169,14 +174,22 @@ class PlantLink:
         self.requests += 1
         self.sample = PlantSample(self._buffer)
 
-    def close(self, timeout_s: float = 5.0) -> None:
-        """Stop the plant (it flushes its truth log) and reap it; kill it if it hangs."""
+    def quit(self) -> None:
+        """Tell the plant to stop (it flushes its truth log and exits); do not wait. Once:
+        the pipes' descriptor numbers are free for the next plant's afterwards."""
+        if self._in is None:
+            return
         if self.process.poll() is None:
-            with contextlib.suppress(OSError):  # already gone: the wait below reaps it
+            with contextlib.suppress(OSError):  # already gone: the wait reaps it
                 os.write(self._in, pack_quit())
         for stream in (self.process.stdin, self.process.stdout):
             with contextlib.suppress(OSError):
                 stream.close()
+        self._in = self._out = None
+
+    def close(self, timeout_s: float = 5.0) -> None:
+        """Stop the plant (it flushes its truth log) and reap it; kill it if it hangs."""
+        self.quit()
         try:  # a stalled plant is not waited for long: it may be stopped for good
             self.process.wait(min(timeout_s, 0.5) if self.stalled else timeout_s)
         except subprocess.TimeoutExpired:

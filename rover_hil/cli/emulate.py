@@ -59,6 +59,11 @@ from .can_options import can_bus_options, can_config_from
                    "first, however long the plant process takes.")
 @click.option("--truth-log", type=click.Path(dir_okay=False), default=None,
               help="Write the plant's ground truth (CSV) here.")
+@click.option("--new-host", type=click.Choice(("restart", "continue")), default="restart",
+              show_default=True,
+              help="Lockstep: a new host session (its first IDENTIFY) starts the scenario "
+                   "again (a fresh plant at board time 0, its truth log in TRUTH.N.csv), or "
+                   "continues the run where the last host left it.")
 @click.option("--ready-file", type=click.Path(dir_okay=False), default=None,
               help='Write {"port", "pid", "plant_pid", ...} as JSON here once accepting bytes.')
 @click.option("--stats-file", type=click.Path(dir_okay=False), default=None,
@@ -70,13 +75,12 @@ from .can_options import can_bus_options, can_config_from
 @can_bus_options
 @click.option("--json", "as_json", is_flag=True, help="Print the exit statistics as JSON.")
 def emulate(link, use_pty, port, baud, pace, lockstep, terrain, scenario, suspension, seed,
-            control_period, telemetry_rate, watchdog, response_time, truth_log,
+            control_period, telemetry_rate, watchdog, response_time, truth_log, new_host,
             ready_file, stats_file, model, as_json, **can_kwargs):
     """Emulated rover boards and the plant behind them, until SIGINT, SIGTERM or SIGHUP.
 
     In --lockstep a new host session (an IDENTIFY after the plant has moved) starts the
-    scenario again: a fresh plant at board time 0, its truth log in TRUTH.N.csv for
-    session N."""
+    scenario again (--new-host)."""
     can_config = can_config_from(can_kwargs)
     if use_pty and port:
         raise click.UsageError("give either --pty or --port, not both")
@@ -99,7 +103,8 @@ def emulate(link, use_pty, port, baud, pace, lockstep, terrain, scenario, suspen
     options = ServeOptions(port=port, baud=baud, pace=pace, terrain=terrain_spec,
                            terrain_name=terrain, suspension=suspension, truth_log=truth_log,
                            ready_file=ready_file, stats_file=stats_file, link=link,
-                           can=can_config, model=model, model_description=model_description)
+                           can=can_config, model=model, model_description=model_description,
+                           new_host=new_host)
     try:
         stats = serve(config, options, announce=lambda text: click.echo(text))
     except EmulatorError as exc:

@@ -252,9 +252,12 @@ class Station:
         self._set_duty(self._last_duties)  # start the exchange (answered with rate 0)
         recorder.flush()
         last_progress = time.monotonic()
-        # The first reply may take as long as the handshake (emulated boards starting a new
-        # session's plant): the watchdog is not armed before the first command arrives.
-        reply_deadline = last_progress + max(config.reply_timeout_s, config.connect_timeout_s)
+        # The first reply may take seconds (lockstep boards starting a new session's plant),
+        # and a resend then would be one more period in lockstep: it is waited for until
+        # one reply timeout before giving up. Nothing drives meanwhile (the watchdog is
+        # not armed before the first command arrives, and the command is zero or the last).
+        reply_deadline = last_progress + max(config.reply_timeout_s,
+                                             config.give_up_s - config.reply_timeout_s)
         try:
             while self.stop_request is None:
                 frames = self._read(POLL_S)

@@ -7,7 +7,7 @@ import os
 import signal
 import subprocess
 import sys
-import time
+from pathlib import Path
 
 import pytest
 
@@ -107,7 +107,10 @@ def test_sigterm_during_emulator_start_up_is_a_clean_stop(tmp_path):
     process = subprocess.Popen([sys.executable, "-m", "rover_hil", "emulate", "--pty",
                                 "--lockstep", "--ready-file", str(ready)],
                                stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
-    time.sleep(0.5)  # python started, the plant starting (ready comes seconds later)
+    children = Path(f"/proc/{process.pid}/task/{process.pid}/children")
+    # The plant started: the boards are in their start-up (ready comes seconds later).
+    wait_until(lambda: children.read_text().strip() != "", 120, "the plant to start")
+    assert not ready.exists()
     process.send_signal(signal.SIGTERM)
     out, _ = process.communicate(timeout=60)
     assert "Traceback" not in out and process.returncode == 0, out

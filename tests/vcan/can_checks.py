@@ -529,7 +529,9 @@ def run_all(duration_s: float, watchdog_s: float) -> tuple[dict, list[str]]:
     command = [python, "-m", "rover_hil", "emulate", "--link", "can", "--can-interface", INTERFACE,
                "--can-channel", CHANNEL, "--lockstep", "--terrain", TERRAIN, "--seed", "0",
                "--ready-file", str(ready_file), "--truth-log", str(folder / "truth.csv"),
-               "--stats-file", str(stats_file), "--can-log", str(folder / "boards.log")]
+               "--stats-file", str(stats_file), "--can-log", str(folder / "boards.log"),
+               # One run across the hosts of every check: the logs are compared with it.
+               "--new-host", "continue"]
     emulator = loop = None
     gate_dir = tempfile.TemporaryDirectory(prefix="can-checks-")
     gate = Path(gate_dir.name) / "host-ready.json"
