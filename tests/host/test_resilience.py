@@ -67,17 +67,16 @@ class DropOne(FrameCorruptor):
 
 
 def test_one_lost_set_duty_does_not_stop_the_run():
-    # The host's port drops the third frame it writes (IDENTIFY_REQUEST and CONFIGURE go
-    # through): the first SET_DUTY of the run.
+    # The host's port drops the 13th frame it writes (after IDENTIFY_REQUEST, CONFIGURE
+    # and ten SET_DUTY): a command in the middle of the run, the watchdog armed.
     read_rng, write_rng = direction_generators(1)
 
     def wrap(port):
         return FaultyPort(port, FrameCorruptor(Corruption(), read_rng),
-                          DropOne(Corruption(drop=1.0), write_rng, skip_frames=2))
+                          DropOne(Corruption(drop=1.0), write_rng, skip_frames=12))
 
     boards = Boards(wrap=wrap)
-    station = Station(boards, ConstantDuty(0.3), Recorder(None),
-                      StationConfig(connect_timeout_s=0.5))  # the first reply's wait too
+    station = Station(boards, ConstantDuty(0.3), Recorder(None))  # the defaults
     summary = station.run(0.3)
     assert boards.port.writing.counts.drops == 1
     assert summary["stopped_by"] == "duration" and summary["control_cycles"] == 30
