@@ -236,12 +236,12 @@ def serve(config: BoardConfig, options: ServeOptions, announce=print) -> dict:
                 for s in (signal.SIGINT, signal.SIGTERM, signal.SIGHUP)}
     reduce_timer_slack()
     plant = boards = None
+    retired: list[PlantLink] = []  # earlier sessions' plants, told to stop
     stats: dict = {}
     try:
         # The link first: it fails fast (missing, busy), the plant's start-up is slow.
         boards = open_boards_link(options, config.time_mode == "lockstep")
         session = 1
-        retired: list[PlantLink] = []  # earlier sessions' plants, told to stop
 
         def new_session() -> PlantLink:
             """The next session's plant, started (its HELLO is waited for by `ready`); the

@@ -253,11 +253,11 @@ class Station:
         recorder.flush()
         last_progress = time.monotonic()
         # The first reply may take seconds (lockstep boards starting a new session's plant),
-        # and a resend then would be one more period in lockstep: it is waited for until
-        # one reply timeout before giving up. Nothing drives meanwhile (the watchdog is
-        # not armed before the first command arrives, and the command is zero or the last).
-        reply_deadline = last_progress + max(config.reply_timeout_s,
-                                             config.give_up_s - config.reply_timeout_s)
+        # and a resend then would be one more period in lockstep: it is waited for as long
+        # as the handshake and the give-up time together, without a resend. Nothing drives
+        # meanwhile (the watchdog is not armed before the first command arrives).
+        first_reply_s = config.connect_timeout_s + config.give_up_s
+        reply_deadline = last_progress + first_reply_s
         try:
             while self.stop_request is None:
                 frames = self._read(POLL_S)
@@ -333,10 +333,11 @@ class Station:
                     reply_deadline = last_progress + config.reply_timeout_s
                 elif (now := time.monotonic()) >= reply_deadline:
                     silent_s = now - last_progress
-                    if silent_s >= config.give_up_s:
+                    bound_s = config.give_up_s if self.first_time_s is not None else first_reply_s
+                    if silent_s >= bound_s:
                         recorder.flush()
                         raise StationError(f"the board on {self.link.name} stopped answering: "
-                                           f"no telemetry for {config.give_up_s:g} s")
+                                           f"no telemetry for {bound_s:g} s")
                     self.reply_timeouts += 1
                     recorder.event("reply_timeout", fields={"cycle": self.cycle})
                     if silent_s >= config.blind_after_s and not health.blind:
