@@ -83,6 +83,14 @@ class BoardFaults:
             return self.port
         return port
 
+    def restarted(self) -> BoardFaults:
+        """The same faults for a new host session, whose board time starts again (call
+        `finish` on this one first): the schedule starts over; the link injector stays
+        around the port, and its random draws go on from where they were."""
+        fresh = BoardFaults([window.spec for window in self.windows], seed=self.seed)
+        fresh.port = self.port
+        return fresh
+
     def attach(self, board) -> None:
         """Serve ``board`` (a `firmware_sim.board.Board`); tells the plant the schedule."""
         self.board = board

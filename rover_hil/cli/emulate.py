@@ -49,14 +49,21 @@ from .can_options import can_bus_options, can_config_from
 @click.option("--telemetry-rate", type=click.FloatRange(min=0.0, max=1000.0), default=None,
               help="Power-up telemetry rate (Hz): default 50 in realtime, 0 in lockstep; the "
                    "host's CONFIGURE sets it.")
-@click.option("--watchdog", type=click.FloatRange(min=0.0, max=65.535), default=0.25,
-              show_default=True, help="Power-up watchdog timeout (s); CONFIGURE sets it.")
+@click.option("--watchdog", type=click.FloatRange(min=0.0, max=65.535),
+              default=BoardConfig.watchdog_timeout_s, show_default=True,
+              help="Power-up watchdog timeout (s), the same as drive's default; CONFIGURE "
+                   "sets it.")
 @click.option("--response-time", type=click.FloatRange(min=0.0, max=1.0),
               default=BoardConfig.response_time_s, show_default=True,
               help="Paced: the firmware's time (s) from a command's last byte to its answer's "
                    "first, however long the plant process takes.")
 @click.option("--truth-log", type=click.Path(dir_okay=False), default=None,
               help="Write the plant's ground truth (CSV) here.")
+@click.option("--new-host", type=click.Choice(("restart", "continue")), default="restart",
+              show_default=True,
+              help="Lockstep: a new host session (its first IDENTIFY) starts the scenario "
+                   "again (a fresh plant at board time 0, its truth log in TRUTH.N.csv), or "
+                   "continues the run where the last host left it.")
 @click.option("--ready-file", type=click.Path(dir_okay=False), default=None,
               help='Write {"port", "pid", "plant_pid", ...} as JSON here once accepting bytes.')
 @click.option("--stats-file", type=click.Path(dir_okay=False), default=None,
@@ -73,9 +80,12 @@ from .can_options import can_bus_options, can_config_from
                    "log (truth-faults.csv).")
 @click.option("--json", "as_json", is_flag=True, help="Print the exit statistics as JSON.")
 def emulate(link, use_pty, port, baud, pace, lockstep, terrain, scenario, suspension, seed,
-            control_period, telemetry_rate, watchdog, response_time, truth_log,
+            control_period, telemetry_rate, watchdog, response_time, truth_log, new_host,
             ready_file, stats_file, model, fault_specs, as_json, **can_kwargs):
-    """Emulated rover boards and the plant behind them, until SIGINT or SIGTERM."""
+    """Emulated rover boards and the plant behind them, until SIGINT, SIGTERM or SIGHUP.
+
+    In --lockstep a new host session (an IDENTIFY after the plant has moved) starts the
+    scenario again (--new-host), its injected faults too."""
     can_config = can_config_from(can_kwargs)
     if use_pty and port:
         raise click.UsageError("give either --pty or --port, not both")
@@ -100,7 +110,7 @@ def emulate(link, use_pty, port, baud, pace, lockstep, terrain, scenario, suspen
                            terrain_name=terrain, suspension=suspension, truth_log=truth_log,
                            ready_file=ready_file, stats_file=stats_file, link=link,
                            can=can_config, model=model, model_description=model_description,
-                           faults=faults)
+                           faults=faults, new_host=new_host)
     try:
         # With --json, stdout is the JSON alone: the human lines go to stderr.
         stats = serve(config, options, announce=lambda text: click.echo(text, err=as_json))
@@ -108,7 +118,9 @@ def emulate(link, use_pty, port, baud, pace, lockstep, terrain, scenario, suspen
         raise click.ClickException(str(exc)) from None
     if as_json:
         click.echo(json.dumps(stats))
-    elif stats:
+    elif "board" not in stats:  # a signal during start-up: the boards never ran
+        click.echo("stopped during start-up")
+    else:
         board = stats["board"]
         click.echo(f"stopped: {board['frames_rx']} frames in, {board['frames_tx']} out, "
                    f"board time {stats['board_time_s']:.3f} s")

@@ -1,7 +1,11 @@
 """The rover's travel velocity, three ways — the quantity slip estimation hinges on.
 
 - ``external``: the paper's experiment measured it with an external sensor; the board
-  forwards that reading, flagged as not on-board.
+  forwards that reading, flagged as not on-board. When a frame flags it invalid (the
+  sensor is lost), the estimate falls back to the ``fused`` one below, which runs beside
+  it on every frame for that purpose, and comes back to the sensor with its next valid
+  reading; `ExternalVelocity.health` counts the losses and the frames that used the
+  fallback (the station's summary shows them).
 - ``imu``: what the paper proposes for on-board use: integrate the forward
   accelerometer after removing gravity with the inclinometer,
   v̇ = f_x − g·sin(pitch). Integration drifts, so the estimator (1) learns the
@@ -51,6 +55,10 @@ class VelocityEstimator(ABC):
     def update(self, observation: Observation, dt_s: float) -> float:
         """Travel velocity (m/s) after this telemetry frame."""
 
+    def health(self) -> dict[str, int]:
+        """What went wrong with this source over the run (counts), for the summary."""
+        return {}
+
     def _forward_acceleration(self, observation: Observation) -> float:
         return float(observation.accel_m_s2[0]) - GRAVITY_M_S2 * np.sin(observation.incline_pitch_rad)
 
@@ -61,11 +69,32 @@ class VelocityEstimator(ABC):
 class ExternalVelocity(VelocityEstimator):
     name = "external"
 
+    def __init__(self, wheel_radius_m: float = 0.09):
+        self.fallback = FusedVelocity(wheel_radius_m)
+        super().__init__(wheel_radius_m)
+
+    def reset(self) -> None:
+        super().reset()
+        self.fallback.reset()
+        self.using_fallback = False
+        self.losses = 0
+        self.fallback_frames = 0
+
     def update(self, observation: Observation, dt_s: float) -> float:
-        # An invalid reading keeps the last one: the sensor drops out, the rover does not stop.
+        estimate = self.fallback.update(observation, dt_s)
         if observation.external_velocity_m_s is not None:
+            self.using_fallback = False
             self.velocity_m_s = float(observation.external_velocity_m_s)
+        else:  # the sensor is lost: the IMU and odometry estimate stands in for it
+            self.losses += not self.using_fallback
+            self.using_fallback = True
+            self.fallback_frames += 1
+            self.velocity_m_s = estimate
         return self.velocity_m_s
+
+    def health(self) -> dict[str, int]:
+        return {"external_velocity_lost": self.losses,
+                "velocity_fallback_frames": self.fallback_frames}
 
 
 class ImuVelocity(VelocityEstimator):
@@ -123,9 +152,20 @@ class FusedVelocity(VelocityEstimator):
 
     def reset(self) -> None:
         super().reset()
-        self.state = np.zeros(2)  # velocity, accelerometer bias
-        self.covariance = np.diag([1e-4, 0.05**2])
+        # Velocity and accelerometer bias, and their covariance, as plain floats: the
+        # filter runs on every frame (also behind the external sensor, as its fallback),
+        # and 2×2 numpy arithmetic would cost it ten times as much.
+        self._v = self._b = 0.0
+        self._p00, self._p01, self._p11 = 1e-4, 0.0, 0.05**2
         self._samples = 0
+
+    @property
+    def state(self) -> np.ndarray:
+        return np.array([self._v, self._b])
+
+    @property
+    def covariance(self) -> np.ndarray:
+        return np.array([[self._p00, self._p01], [self._p01, self._p11]])
 
     @property
     def ready(self) -> bool:
@@ -135,28 +175,32 @@ class FusedVelocity(VelocityEstimator):
     def update(self, observation: Observation, dt_s: float) -> float:
         self._samples += 1
         accel = self._forward_acceleration(observation)
-        f = np.array([[1.0, -dt_s], [0.0, 1.0]])
-        self.state = f @ self.state + np.array([accel * dt_s, 0.0])
-        q = np.diag([(self.accel_noise * dt_s) ** 2, (self.bias_walk * dt_s) ** 2])
-        self.covariance = f @ self.covariance @ f.T + q
+        # Predict: v ← v − dt·b + a·dt; P ← F P Fᵀ + Q with F = [[1, −dt], [0, 1]].
+        v = self._v - dt_s * self._b + accel * dt_s
+        p00, p01, p11 = self._p00, self._p01, self._p11
+        p00 = p00 - 2.0 * dt_s * p01 + dt_s * dt_s * p11 + (self.accel_noise * dt_s) ** 2
+        p01 = p01 - dt_s * p11
+        p11 = p11 + (self.bias_walk * dt_s) ** 2
 
-        rims = self.wheel_radius_m * np.asarray(observation.omega_rad_s, dtype=float)
-        odometry = float(rims.min())
-        if self._stopped(observation):
+        omega = observation.omega_rad_s.tolist()
+        odometry = self.wheel_radius_m * min(omega)  # the slowest wheel's rim speed
+        if max(abs(w) for w in omega) < STOPPED_RAD_S:  # every wheel stopped
             noise = 1e-4  # at rest: the velocity is known, and so the bias is learnt
-        elif odometry < self.state[0]:
+        elif odometry < v:
             noise = self.odometry_noise  # the bound is active: faster than every wheel
         else:
             noise = None  # wheels ahead of the estimate may be slipping: no information
-        if noise is not None:
-            h = np.array([1.0, 0.0])
-            innovation = odometry - self.state[0]
-            s = float(h @ self.covariance @ h) + noise**2
-            gain = self.covariance @ h / s
-            self.state = self.state + gain * innovation
-            self.covariance = (np.eye(2) - np.outer(gain, h)) @ self.covariance
-        self.velocity_m_s = float(self.state[0])
-        return self.velocity_m_s
+        b = self._b
+        if noise is not None:  # correct with H = [1, 0]
+            innovation = odometry - v
+            s = p00 + noise**2
+            k0, k1 = p00 / s, p01 / s
+            v, b = v + k0 * innovation, b + k1 * innovation
+            p00, p01, p11 = (1.0 - k0) * p00, (1.0 - k0) * p01, p11 - k1 * p01
+        self._v, self._b = v, b
+        self._p00, self._p01, self._p11 = p00, p01, p11
+        self.velocity_m_s = v
+        return v
 
 
 VELOCITY_SOURCES = {
