@@ -39,7 +39,7 @@ from rover_hil.link.pty import PtyPort
 from rover_hil.link.serial import SerialLink
 from rover_hil.link.serial_port import SerialPort
 from rover_hil.link.uart import BaudMismatch
-from rover_hil.outputs import OutputError, check_target, write_atomically
+from rover_hil.outputs import OutputError, check_stream_target, check_target, write_atomically
 
 from .board import Board, wire_telemetry_limit_hz
 from .config import BoardConfig
@@ -131,6 +131,7 @@ class ServeOptions:
     model_description: str = "built-in wheel model (paper dry sand, no effects)"
     faults: tuple = ()  # rover_hil.fault_catalog.FaultSpec, checked for this link
     new_host: str = "restart"  # lockstep: a new host session restarts the scenario, or "continue"
+    force: bool = False  # overwrite an existing truth log
 
 
 @dataclass
@@ -221,13 +222,14 @@ def serve(config: BoardConfig, options: ServeOptions, announce=print) -> dict:
     if options.ready_file:  # one left by an emulator killed outright names a dead pty
         with contextlib.suppress(FileNotFoundError):
             Path(options.ready_file).unlink()
-    for path, what in ((options.truth_log, "truth log"), (options.ready_file, "ready file"),
-                       (options.stats_file, "stats file")):
-        if path:  # before the plant's slow start
-            try:
+    try:  # before the plant's slow start
+        if options.truth_log:  # the plant opens it, truncating: asked here
+            check_stream_target(options.truth_log, "truth log", force=options.force)
+        for path, what in ((options.ready_file, "ready file"), (options.stats_file, "stats file")):
+            if path:  # written whole, replacing any earlier one
                 check_target(path, what)
-            except OutputError as exc:
-                raise EmulatorError(str(exc)) from None
+    except OutputError as exc:
+        raise EmulatorError(str(exc)) from None
     emulator: Emulator | None = None
     phase = "starting"  # then "running", then "stopping"
 

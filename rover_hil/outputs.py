@@ -94,23 +94,34 @@ def write_atomically(path: Path | str, data: str | bytes, what: str = "output") 
     return Path(path)
 
 
+def check_stream_target(path: Path | str, what: str = "log", *, force: bool = False,
+                        flag: str = "--force") -> Path:
+    """The checks `open_stream` makes, for a process that checks a log before another one
+    opens it (the emulator, for its plant's truth log)."""
+    target = check_target(path, what)
+    if target.exists() and not force:
+        raise OutputError(f"the {what} {target} already exists: use {flag} to overwrite it")
+    return target
+
+
 def open_stream(path: Path | str, what: str = "log", *, force: bool = False,
                 flag: str = "--force", buffering: int = -1):
     """A text file opened for a stream of rows under its own name (not atomic: what was
     written before a crash stays). Refuses a symbolic link, and an existing file unless
     ``force`` (then it is truncated); ``flag`` is named in the refusal."""
-    target = check_target(path, what)
+    target = check_stream_target(path, what, force=force, flag=flag)
     flags = os.O_WRONLY | os.O_CREAT | getattr(os, "O_NOFOLLOW", 0) | getattr(os, "O_CLOEXEC", 0)
     flags |= os.O_TRUNC if force else os.O_EXCL
     try:
-        descriptor = os.open(target, flags, 0o666)
+        # open() with an opener keeps the path as the stream's name (os.fdopen would not).
+        return open(target, "w", newline="", buffering=buffering, encoding="utf-8",  # noqa: SIM115
+                    opener=lambda name, _: os.open(name, flags, 0o666))
     except FileExistsError:
         raise OutputError(f"the {what} {target} already exists: use {flag} to overwrite it") from None
     except OSError as exc:
         if target.is_symlink():  # appeared meanwhile: O_NOFOLLOW refused it (ELOOP)
             raise OutputError(f"will not write the {what} {target}: it is a symbolic link") from None
         raise OutputError(f"cannot write the {what} {target}: {_reason(exc)}") from None
-    return os.fdopen(descriptor, "w", newline="", buffering=buffering, encoding="utf-8")
 
 
 def check_folder(folder: Path | str, what: str = "output folder", *, force: bool = False,
@@ -156,5 +167,6 @@ def prepare_folder(folder: Path | str, what: str = "output folder", *, force: bo
     return folder
 
 
-__all__ = ["OutputError", "atomic_path", "check_folder", "check_target", "open_stream",
+__all__ = ["OutputError", "atomic_path", "check_folder", "check_stream_target", "check_target",
+           "open_stream",
            "prepare_folder", "write_atomically"]

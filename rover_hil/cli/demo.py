@@ -15,6 +15,7 @@ from pathlib import Path
 import click
 
 from rover_hil.host.estimation.velocity import VELOCITY_SOURCES
+from rover_hil.outputs import OutputError, prepare_folder, write_atomically
 
 from .options import controller_from, end_progress_line, show_progress
 
@@ -37,8 +38,9 @@ from .options import controller_from, end_progress_line, show_progress
 @click.option("--link", type=click.Choice(("serial", "can")), default="serial", show_default=True,
               help="The host link: RS-232C frames over a pty, or CAN frames through an emulated "
                    "SLCAN USB-CAN adapter on a pty (python-can's slcan driver on the host).")
+@click.option("--force", is_flag=True, help="Write into an --out folder that holds an earlier run.")
 @click.option("--json", "as_json", is_flag=True, help='Print {"speed": {...}, "slip": {...}} as JSON.')
-def demo(out_dir, scenario_name, velocity_source, slip_target, seed, pace, link, as_json):
+def demo(out_dir, scenario_name, velocity_source, slip_target, seed, pace, link, force, as_json):
     """The paper's Fig. 12 over the HIL loop: speed control, then slip-based control.
 
     Each run starts an emulated rover (boards + plant, `rover-hil emulate`) and the host
@@ -61,9 +63,9 @@ def demo(out_dir, scenario_name, velocity_source, slip_target, seed, pace, link,
     except ScenarioError as exc:
         raise click.BadParameter(str(exc), param_hint="--scenario") from None
     try:
-        out_dir.mkdir(parents=True, exist_ok=True)
-    except OSError as exc:
-        raise click.ClickException(f"cannot create output folder {out_dir}: {exc.strerror}") from None
+        prepare_folder(out_dir, force=force)
+    except OutputError as exc:
+        raise click.ClickException(str(exc)) from None
     started = time.monotonic()
     summaries, truths = {}, {}
     for name in ("speed", "slip"):
@@ -78,7 +80,7 @@ def demo(out_dir, scenario_name, velocity_source, slip_target, seed, pace, link,
                 summaries[name], truths[name] = run_scenario(
                     out_dir / name, scenario, controller, seed=seed, pace=pace, link=link,
                     progress=lambda done, total, label=label: show_progress(done, total, label),
-                    stops=stops)
+                    stops=stops, force=force)
         except RunError as exc:
             raise click.ClickException(str(exc)) from None
         except Interrupted:
@@ -106,8 +108,8 @@ def demo(out_dir, scenario_name, velocity_source, slip_target, seed, pace, link,
                                                  "truth": str(out_dir / name / "truth.csv")}}
     results["slip"]["velocity_source"] = velocity_source
     table = format_table(results)
-    (out_dir / "summary.json").write_text(json.dumps(results, indent=1) + "\n")
-    (out_dir / "summary.md").write_text(f"# {title}\n\n{table}\n")
+    write_atomically(out_dir / "summary.json", json.dumps(results, indent=1) + "\n", "summary")
+    write_atomically(out_dir / "summary.md", f"# {title}\n\n{table}\n", "summary")
     wall = time.monotonic() - started
     if as_json:
         click.echo(json.dumps(results))

@@ -112,11 +112,12 @@ def _station_config(**kwargs):
               show_default=True, help="On a board FAULT: stop the run, or clear it and go on.")
 @click.option("--log", "log_path", type=click.Path(dir_okay=False, path_type=Path), default=None,
               help="CSV log of every frame (columns below).")
+@click.option("--force", is_flag=True, help="Overwrite an existing --log file.")
 @can_bus_options
 @click.option("--json", "as_json", is_flag=True, help="Print the summary as JSON.")
 def drive(link, port, ready_file, ready_timeout, baud, controller, controller_options, scenario_name,
           slip_target, velocity_source, duration, telemetry_rate, watchdog, connect_timeout,
-          reply_timeout, on_fault, log_path, as_json, **can_kwargs):
+          reply_timeout, on_fault, log_path, force, as_json, **can_kwargs):
     """The host station against the boards on PORT or a CAN bus, emulated or real.
 
     Handshake (IDENTIFY, CONFIGURE), then one SET_DUTY per TELEMETRY from the chosen
@@ -169,7 +170,7 @@ def drive(link, port, ready_file, ready_timeout, baud, controller, controller_op
                 spec = LinkSpec("serial", port, baud or 115_200)
             summary = run_station(spec, controller=chosen, duration_s=duration,
                                   log_path=log_path, station_config=config,
-                                  progress=show_progress, stops=stops)
+                                  progress=show_progress, stops=stops, force=force)
     except SessionError as exc:
         raise click.ClickException(str(exc)) from None
     except Interrupted as exc:

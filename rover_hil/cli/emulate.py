@@ -59,6 +59,7 @@ from .can_options import can_bus_options, can_config_from
                    "first, however long the plant process takes.")
 @click.option("--truth-log", type=click.Path(dir_okay=False), default=None,
               help="Write the plant's ground truth (CSV) here.")
+@click.option("--force", is_flag=True, help="Overwrite an existing --truth-log.")
 @click.option("--new-host", type=click.Choice(("restart", "continue")), default="restart",
               show_default=True,
               help="Lockstep: a new host session (its first IDENTIFY) starts the scenario "
@@ -80,7 +81,7 @@ from .can_options import can_bus_options, can_config_from
                    "log (truth-faults.csv).")
 @click.option("--json", "as_json", is_flag=True, help="Print the exit statistics as JSON.")
 def emulate(link, use_pty, port, baud, pace, lockstep, terrain, scenario, suspension, seed,
-            control_period, telemetry_rate, watchdog, response_time, truth_log, new_host,
+            control_period, telemetry_rate, watchdog, response_time, truth_log, force, new_host,
             ready_file, stats_file, model, fault_specs, as_json, **can_kwargs):
     """Emulated rover boards and the plant behind them, until SIGINT, SIGTERM or SIGHUP.
 
@@ -110,7 +111,7 @@ def emulate(link, use_pty, port, baud, pace, lockstep, terrain, scenario, suspen
                            terrain_name=terrain, suspension=suspension, truth_log=truth_log,
                            ready_file=ready_file, stats_file=stats_file, link=link,
                            can=can_config, model=model, model_description=model_description,
-                           faults=faults, new_host=new_host)
+                           faults=faults, new_host=new_host, force=force)
     try:
         # With --json, stdout is the JSON alone: the human lines go to stderr.
         stats = serve(config, options, announce=lambda text: click.echo(text, err=as_json))

@@ -20,6 +20,7 @@ from pathlib import Path
 from rover_hil.link.base import LinkError, MessageLink
 from rover_hil.link.can_config import CanConfig
 from rover_hil.link.lifeline import process_gone, process_start_ticks
+from rover_hil.outputs import OutputError, check_stream_target, open_stream
 
 from .recorder import Recorder
 from .shutdown import StopSignals
@@ -110,13 +111,15 @@ def link_from_ready(info: dict, kind: str | None = None, *, baud: int | None = N
         node=node, options=options))
 
 
-def _open_log(path: Path | None):
+def _open_log(path: Path | None, force: bool):
+    """The log, opened by the output rules (`rover_hil.outputs.open_stream`): an existing
+    file only with ``force``, never through a symbolic link."""
     if path is None:
         return None
     try:
-        return open(path, "w", newline="", buffering=1 << 16)  # noqa: SIM115 - closed by the caller
-    except OSError as exc:
-        raise SessionError(f"cannot write the log {path}: {exc.strerror}") from None
+        return open_stream(path, "log", force=force, buffering=1 << 16)
+    except OutputError as exc:
+        raise SessionError(str(exc)) from None
 
 
 def diagnostic_names(controller) -> tuple[str, ...]:
@@ -127,26 +130,33 @@ def diagnostic_names(controller) -> tuple[str, ...]:
 
 def run_station(link: LinkSpec, *, controller, duration_s: float, log_path: Path | None = None,
                 station_config: StationConfig | None = None, progress=None,
-                stops: StopSignals | None = None) -> dict:
+                stops: StopSignals | None = None, force: bool = False) -> dict:
     """Open the link, run the station for ``duration_s`` of board time, return its summary.
     SIGINT, SIGTERM or SIGHUP (``stops``, entered by the caller, or one entered here) stop
     the run: once it runs, as at the end of its duration (zero duties, their reply waited
     for, the log to its end); before, with zero duties if the board was identified.
-    ``stopped_by`` is then ``"interrupted"`` and ``stop_request`` the signal's name."""
+    ``stopped_by`` is then ``"interrupted"`` and ``stop_request`` the signal's name. An
+    existing log is refused before the link opens, unless ``force``."""
     with contextlib.ExitStack() as stack:
         if stops is None:
             stops = stack.enter_context(StopSignals())
+        if log_path is not None:  # before the link: a refusal costs nothing
+            try:
+                check_stream_target(log_path, "log", force=force)
+            except OutputError as exc:
+                raise SessionError(str(exc)) from None
         return _run_station(link, controller, duration_s, log_path, station_config, progress,
-                            stops)
+                            stops, force)
 
 
-def _run_station(link, controller, duration_s, log_path, station_config, progress, stops):
+def _run_station(link, controller, duration_s, log_path, station_config, progress, stops,
+                 force):
     try:
         opened = link.open()
     except LinkError as exc:
         raise SessionError(str(exc)) from None
     try:
-        log = _open_log(log_path)
+        log = _open_log(log_path, force)
         try:
             recorder = Recorder(log, diagnostic_names=diagnostic_names(controller))
             station = Station(opened, controller, recorder, station_config or StationConfig(),

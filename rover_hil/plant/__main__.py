@@ -18,6 +18,7 @@ import signal
 import sys
 
 from rover_hil import checks
+from rover_hil.outputs import OutputError, open_stream
 
 from .channel import PlantProtocolError
 from .terrain import TerrainError, parse_terrain
@@ -71,9 +72,11 @@ def main(argv: list[str] | None = None) -> int:
     truth = None
     try:
         if args.truth_log:
-            truth = open(args.truth_log, "w", buffering=1 << 16)  # noqa: SIM115
+            # Checked (and --force given) by whoever started the plant: truncated here,
+            # never written through a symbolic link.
+            truth = open_stream(args.truth_log, "truth log", force=True, buffering=1 << 16)
         serve(PlantServer(rover, truth), in_fd, out_fd)
-    except (OSError, PlantProtocolError) as exc:
+    except (OSError, OutputError, PlantProtocolError) as exc:
         print(f"plant: {exc}", file=sys.stderr)
         return 1
     finally:

@@ -24,6 +24,7 @@ import csv
 import json
 from pathlib import Path
 
+from rover_hil.outputs import open_stream
 from rover_hil.units import WHEELS
 
 _TRUTH_WHEEL = ("duty", "steer_setpoint_rad", "omega_rad_s", "slip", "load_N", "drawbar_pull_N",
@@ -73,8 +74,8 @@ class TruthLog:
                 name = getattr(self.stream, "name", None)
                 if not isinstance(name, str):
                     return
-                self._fault_stream = open(fault_log_path(name), "w", newline="",  # noqa: SIM115
-                                          buffering=1)
+                self._fault_stream = open_stream(fault_log_path(name), "fault log",
+                                                 force=True, buffering=1)
             self._fault_writer = csv.DictWriter(self._fault_stream, FAULT_COLUMNS, lineterminator="\n")
             self._fault_writer.writeheader()
         self._fault_writer.writerow(row)

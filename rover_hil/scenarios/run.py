@@ -23,6 +23,7 @@ from pathlib import Path
 from rover_hil.host.session import SessionError, link_from_ready, run_station, wait_for_ready_file
 from rover_hil.link.can_config import CanConfig
 from rover_hil.link.lifeline import die_with_parent, process_gone
+from rover_hil.outputs import OutputError, prepare_folder
 
 START_TIMEOUT_S = 300.0  # the first start on a machine compiles the plant
 
@@ -83,22 +84,26 @@ def stop_emulator(process, info: dict | None, timeout_s: float = 15.0) -> list[i
 
 
 def run_scenario(out_dir: Path, scenario, controller, *, seed: int, pace: bool = False,
-                 link: str = "serial", progress=None, stops=None) -> tuple[dict, dict | None]:
+                 link: str = "serial", progress=None, stops=None,
+                 force: bool = False) -> tuple[dict, dict | None]:
     """``controller`` on ``scenario``: boards and station in separate processes, in lockstep.
     Writes ``link.csv``, ``truth.csv`` (and ``can.log`` over CAN) into ``out_dir``; returns
     the station's summary, with the truth metrics under ``truth``, and the ground truth
     (`rover_hil.reports.traction.load_truth`); an interrupted run's summary only, and
-    None."""
+    None. A non-empty ``out_dir`` (an earlier run) is refused unless ``force``."""
     from rover_hil.reports.traction import load_truth, run_metrics
 
-    out_dir.mkdir(parents=True, exist_ok=True)
+    try:
+        prepare_folder(out_dir, "run folder", force=force)
+    except OutputError as exc:
+        raise RunError(str(exc)) from None
     process, info = start_emulator(out_dir, terrain=scenario.source_arg, seed=seed, pace=pace,
-                                   link=link)
+                                   link=link, extra=("--force",) if force else ())
     try:
         can = CanConfig(log=str(out_dir / "can.log")) if link == "can" else None
         summary = run_station(link_from_ready(info, can=can), controller=controller,
                               duration_s=scenario.duration_s, log_path=out_dir / "link.csv",
-                              progress=progress, stops=stops)
+                              progress=progress, stops=stops, force=force)
     except SessionError as exc:
         raise RunError(str(exc)) from None
     finally:
