@@ -17,7 +17,7 @@ from pathlib import Path
 
 import pytest
 
-from protocol import DUTY_FIELDS, MESSAGES, ExternalVelocityFlags
+from protocol import DUTY_FIELDS, ExternalVelocityFlags
 from protocol.can import ERROR_COUNTERS as CAN_ERRORS
 from protocol.stream import ERROR_COUNTERS as SERIAL_ERRORS
 from rover_hil.fault_catalog import KINDS, parse_fault
@@ -27,7 +27,7 @@ from .matrix import FAULT_AT_S, STATION, WORKERS, cases, markdown, run_case, win
 
 pytestmark = pytest.mark.slow  # minutes: see docs/faults.md
 CASES = cases()
-STOPS = {"disconnect", "bus_off", "baud_mismatch", "board_silent", "board_reset"}
+STOPS = {"disconnect", "bus_off", "baud_mismatch", "board_silent"}
 PERIOD_S = 0.01  # the lockstep control period (telemetry rate 0)
 
 
@@ -70,7 +70,7 @@ def test_fault(outcomes, kind, link):
     summary, board = outcome.summary, outcome.board
 
     # The run finishes, or stops with a clear reason; nothing outlives the emulator. A cut
-    # and a reset stop today's station (it does not configure again); a sensor or actuator
+    # stops the station; a reset is re-identified and the run goes on; a sensor or actuator
     # fault never reaches the link. Lost and damaged frames cost resends, which a loaded
     # machine can stretch beyond the watchdog: a link fault may also stop the run, clearly.
     if kind in STOPS:
@@ -215,11 +215,14 @@ def _pwm_stuck(outcome, start_s, end_s):
 
 
 def _board_reset(outcome, start_s, end_s):
-    # The boards numbered their messages from 0 again: the host saw the sequence restart.
+    # The boards numbered their messages from 0 again: the host saw the sequence restart,
+    # reported one board reset, identified and configured the boards again and went on.
     assert outcome.summary["seq_restarts"] == 1
-    nack = next(r for r in outcome.rows if r["msg_type"] == "NACK")
-    assert int(nack["seq"]) == 0
-    assert int(nack["rejected_type_id"]) == MESSAGES["SET_DUTY"].type_id
+    assert outcome.summary["board_resets"] == 1
+    sent = [r["msg_type"] for r in outcome.rows if r["direction"] == "tx"]
+    assert sent.count("IDENTIFY_REQUEST") == 2 and sent.count("CONFIGURE") == 2
+    reconfigured = len(sent) - 1 - sent[::-1].index("CONFIGURE")
+    assert sent[reconfigured + 1:].count("SET_DUTY") > 50  # commanding again, to the end
 
 
 def _board_silent(outcome, start_s, end_s):

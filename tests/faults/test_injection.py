@@ -218,17 +218,17 @@ def test_a_board_reset_restarts_the_sequence_and_refuses_commands_until_identifi
 
 
 def test_a_silent_board_answers_nothing_and_runs_the_plant_on_the_clock_until_it_speaks_again():
-    wire, board = _boards("board_silent@0.05+0.4")
+    wire, board = _boards("board_silent@0.05+1.4")
     for cycle in range(1, 6):
         _exchange(wire, board, "SET_DUTY", _duty(cycle), cycle, now=0.0)
     assert _exchange(wire, board, "SET_DUTY", _duty(6), 6, now=0.0) == []  # silent from 0.05 s
-    # Lockstep, but cut off: time passes on the wall clock; the watchdog (0.25 s) still trips.
-    for now in np.arange(0.0, 0.6, 0.01):
+    # Lockstep, but cut off: time passes on the wall clock; the watchdog (1 s) still trips.
+    for now in np.arange(0.0, 1.6, 0.01):
         board.poll(float(now))
-    assert board.time_s == pytest.approx(0.05 + 0.4, abs=0.03)  # ended, lockstep again
+    assert board.time_s == pytest.approx(0.05 + 1.4, abs=0.03)  # ended, lockstep again
     assert board.counters.watchdog_trips == 1 and board.output.applied == [0.0] * 4
     assert wire.read(1 << 20, 0.0) == b""  # not even the watchdog's FAULT
-    (nack,) = _exchange(wire, board, "SET_DUTY", _duty(7), 7, now=0.6)
+    (nack,) = _exchange(wire, board, "SET_DUTY", _duty(7), 7, now=1.6)
     assert nack.msg_type == "NACK"  # the watchdog's fault is latched: the host must configure
 
 
