@@ -34,7 +34,7 @@ from rover_hil.wheel.model import WheelModel
 
 from .dataset import Dataset
 from .parameters import FitParameter, get_value, set_values
-from .thresholds import BOUND_TOLERANCE, CI_LEVEL
+from .thresholds import AGREEING_STARTS, BOUND_TOLERANCE, CI_LEVEL, SAME_OPTIMUM_RTOL
 
 _BAD_RESIDUAL = 1e3  # stands in for a NaN model output, so the optimiser backs away
 
@@ -378,7 +378,9 @@ def calibrate(problem: FitProblem, starts: Sequence[np.ndarray] | int = 1,
     """Least squares from each start; the best optimum, with its uncertainties.
 
     ``starts`` is a list of internal start vectors, or a count: the problem's model plus
-    a Latin hypercube of the rest over the bounds."""
+    a Latin hypercube of the rest over the bounds. The starts are tried in order and the
+    search ends once `thresholds.AGREEING_STARTS` of them end at the same best optimum
+    (costs within `thresholds.SAME_OPTIMUM_RTOL`)."""
     if not problem.parameters:
         return finish(problem, np.zeros(0))
     lo, hi = problem.bounds()
@@ -391,7 +393,12 @@ def calibrate(problem: FitProblem, starts: Sequence[np.ndarray] | int = 1,
         start_list = [np.asarray(s, float) for s in starts]
     best = None
     nfev = 0
+    agreeing = 0  # starts that ended at the best optimum so far
+    run = 0
     for u0 in start_list:
+        if agreeing >= AGREEING_STARTS:
+            break  # two starts from different places found the same optimum: enough
+        run += 1
         u0 = np.clip(u0, lo, hi)
         # A start exactly on a bound stalls the trust region's scaling; nudge inside.
         span = hi - lo
@@ -402,9 +409,17 @@ def calibrate(problem: FitProblem, starts: Sequence[np.ndarray] | int = 1,
             ftol=1e-6, xtol=1e-6, gtol=1e-8,
         )
         nfev += result.nfev
-        if best is None or result.cost < best.cost:
-            best = result
-    return finish(problem, best.x, nfev=nfev, starts=len(start_list))
+        if best is not None and _same_optimum(result.cost, best.cost):
+            agreeing += 1
+            if result.cost < best.cost:
+                best = result
+        elif best is None or result.cost < best.cost:
+            best, agreeing = result, 1
+    return finish(problem, best.x, nfev=nfev, starts=run)
+
+
+def _same_optimum(cost: float, best: float) -> bool:
+    return abs(cost - best) <= SAME_OPTIMUM_RTOL * max(abs(best), 1e-12)
 
 
 __all__ = ["FitProblem", "FitResult", "Prior", "calibrate", "channel_values", "channels_of"]

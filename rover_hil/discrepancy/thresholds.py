@@ -43,6 +43,13 @@ Designs and noise:
   new load group starts. Heuristics for test beds that set slip and load approximately.
 - :data:`MIN_GROUP_POINTS` = 3: a load group with fewer points is not held out on its own
   (the groups become load bands of equal count). Heuristic.
+Fitting:
+
+- :data:`AGREEING_STARTS` = 2, :data:`SAME_OPTIMUM_RTOL` = 1e-5: a calibration tries its
+  starts in order and stops once two of them end at the same best optimum (costs within
+  1e-5 of each other; least squares stops at ftol 1e-6). Heuristic: the remaining starts
+  guard against a local optimum, which two starts from different places agreeing on
+  makes unlikely; on the self-test's baselines the extra starts never lowered it.
 - A cross-validation fold whose training set has no more measured values than free
   parameters is refused (it cannot be fitted), and a candidate that leaves no degree of
   freedom is not tested ("too few points to tell"): arithmetic, not thresholds.
@@ -69,3 +76,6 @@ REPLICATE_SLIP_TOLERANCE = 0.01
 REPLICATE_LOAD_TOLERANCE = 0.10
 LOAD_GROUP_GAP = 0.10
 MIN_GROUP_POINTS = 3
+
+AGREEING_STARTS = 2
+SAME_OPTIMUM_RTOL = 1e-5
