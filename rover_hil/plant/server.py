@@ -97,9 +97,12 @@ class PlantServer:
             self.truth.fault_event(self.rover.time_s, self.steps, event, record)
 
     def log_last_request(self) -> None:
-        """Write the truth row of the last request, if it advanced the plant."""
+        """Write the truth row of the last request, if it advanced the plant, and hand it
+        to the kernel: a plant killed outright (SIGKILL) leaves whole rows, up to the last
+        control period's. After the reply has gone, so it costs the boards no time."""
         if self.truth is not None and self._log_pending:
             self.truth.write(self.rover, self.steps, self._duty.tolist(), self._steer.tolist())
+            self.truth.stream.flush()
         self._log_pending = False
 
 

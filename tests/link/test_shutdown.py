@@ -53,6 +53,25 @@ def test_kill_9_of_drive_leaves_a_log_that_ends_with_a_whole_row(emulator, tmp_p
     assert all(len(r) == columns and None not in r for r in rows)
 
 
+def test_kill_9_of_the_plant_leaves_its_truth_to_the_last_period_and_stops_drive(emulator,
+                                                                                  tmp_path):
+    board = emulator()
+    process, log = _drive(board, tmp_path, "--duration", "600")
+    wait_until(lambda: log.exists() and log.stat().st_size > 50_000, 60, "the run to go")
+    os.kill(board.plant_pid, signal.SIGKILL)
+    out, _ = process.communicate(timeout=60)
+    assert process.returncode == 1 and "Traceback" not in out
+    truth = (board.folder / "truth.csv").read_text()
+    assert truth.endswith("\n")
+    lines = truth.splitlines()
+    assert len({line.count(",") for line in lines}) == 1  # every row whole
+    # Flushed each control period: the truth goes up to the last telemetry the host got
+    # (buffered, it would lag by the rows of a 64 KB buffer, about a second).
+    last_truth_s = float(lines[-1].split(",")[0])
+    told = [float(r["time_s"]) for r in read_log(log) if r["msg_type"] == "TELEMETRY"]
+    assert last_truth_s >= told[-1] - 0.015
+
+
 def test_a_second_drive_on_a_lockstep_emulator_starts_the_scenario_again(emulator, tmp_path):
     board = emulator()
     runs = []
