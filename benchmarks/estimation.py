@@ -34,11 +34,14 @@ SOURCES = tuple(VELOCITY_SOURCES)
 
 def run(folder: Path, terrain: str, source: str, seconds: float, seed: int) -> Path:
     folder.mkdir(parents=True, exist_ok=True)
-    emulator, info = start_emulator(folder, terrain=terrain, seed=seed, pace=False)
+    # A rerun writes over the last one's logs: --force.
+    emulator, info = start_emulator(folder, terrain=terrain, seed=seed, pace=False,
+                                    extra=("--force",))
     try:
         result = subprocess.run(
             [sys.executable, "-m", "rover_hil", "drive", "--port", info["port"], "--controller", "slip",
-             "--velocity-source", source, "--duration", str(seconds), "--log", str(folder / "link.csv")],
+             "--velocity-source", source, "--duration", str(seconds), "--log", str(folder / "link.csv"),
+             "--force"],
             capture_output=True, text=True, stdin=subprocess.DEVNULL)
         if result.returncode != 0:
             raise SystemExit(f"drive failed: {result.stderr.strip()}")

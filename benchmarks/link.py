@@ -57,10 +57,11 @@ DRIVE = [sys.executable, "-m", "rover_hil", "drive"]  # = rover-hil drive, witho
 
 
 def start(folder: Path, *, lockstep: bool, pace: bool, extra: tuple[str, ...] = ()):
-    """The emulator on a new pty, flat ground, as `rover_hil.scenarios.run` starts it."""
+    """The emulator on a new pty, flat ground, as `rover_hil.scenarios.run` starts it; each
+    run writes over the last one's scratch truth log (--force)."""
     try:
         return start_emulator(folder, terrain="flat", seed=0, pace=pace, lockstep=lockstep,
-                              extra=extra)
+                              extra=("--force", *extra))
     except RunError as exc:
         raise SystemExit(str(exc)) from None
 
@@ -128,10 +129,12 @@ def end_to_end(folder: Path, duration_s: float, together: bool) -> float:
     if ready.exists():
         ready.unlink()
     started = time.monotonic()
-    drive = [*DRIVE, "--duration", str(duration_s), "--watchdog", "2", "--log", str(folder / "link.csv")]
+    # Each repeat writes over the last one's scratch logs: --force.
+    drive = [*DRIVE, "--duration", str(duration_s), "--watchdog", "2", "--log", str(folder / "link.csv"),
+             "--force"]
     emulator = subprocess.Popen([sys.executable, "-m", "rover_hil", "emulate", "--pty", "--lockstep",
                                  "--no-pace", "--ready-file", str(ready), "--truth-log",
-                                 str(folder / "truth.csv")], stdout=subprocess.DEVNULL,
+                                 str(folder / "truth.csv"), "--force"], stdout=subprocess.DEVNULL,
                                 stderr=subprocess.DEVNULL, stdin=subprocess.DEVNULL)
     try:
         if together:

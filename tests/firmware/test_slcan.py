@@ -301,6 +301,11 @@ def test_python_can_logger_records_what_the_adapter_puts_on_the_bus(adapter, tmp
                 quiet_since = time.monotonic()
             assert adapter.recv(0.01) is None
         logger.send_signal(signal.SIGINT)
+        # The adapter goes on reading while the logger shuts down, as a real one does:
+        # python-can's close writes "C" and drains the line.
+        deadline = time.monotonic() + 30
+        while logger.poll() is None and time.monotonic() < deadline:
+            adapter.recv(0.05)
         out, err = logger.communicate(timeout=10)
     finally:
         if logger.poll() is None:
