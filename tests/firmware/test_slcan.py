@@ -287,7 +287,10 @@ def test_python_can_logger_records_what_the_adapter_puts_on_the_bus(adapter, tmp
     logger = subprocess.Popen(
         [sys.executable, "-m", "can.logger", "-i", "slcan", "-c", adapter.port, "-b", "500000",
          "-f", str(log), "--bus-kwargs", "sleep_after_open=0"],
-        stdout=subprocess.PIPE, stderr=subprocess.PIPE)
+        stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+        # Ctrl-C as in a terminal: a test run started in the background (`cmd &` in a
+        # script) ignores SIGINT, and a Python child would inherit that and never stop.
+        preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
     try:
         pump_until(adapter, lambda: adapter.is_open, timeout_s=30)
         assert adapter.bitrate == 500_000
