@@ -23,6 +23,7 @@ from rover_hil.wheel.options import COHESION_UNITS, DEFAULT, ModelOptions
 from rover_hil.wheel.parameters import PAPER_DRY_SAND, ParameterSet
 from rover_hil.wheel.sinkage import DEFAULT_TIME_CONSTANT_S
 
+from .effects import RoverEffects
 from .step import (
     O_CURRENT,
     O_SIZE,
@@ -116,7 +117,12 @@ class Rover:
     ``WheelModel.physical().effects`` (grouser, slip_sinkage, bulldozing, exit_angle);
     the wheel forces are then those of ``WheelModel.evaluate``. The rigid chassis's
     load–sinkage law (``suspension.rigid_loads``) stays the static one of eq. (10) at the
-    parameter set's n, also with slip sinkage."""
+    parameter set's n, also with slip sinkage.
+
+    ``rover_effects`` are effects of the whole rover, ``(name, values)``
+    (`rover_hil.plant.effects`): friction in its motors, a PWM deadband, a rolling radius,
+    a tilt of the ground, the sinkage lag, what its velocity sensor and accelerometer
+    read (`sensed`; the truth stays true)."""
 
     parameters: ParameterSet = PAPER_DRY_SAND
     options: ModelOptions = DEFAULT
@@ -127,6 +133,7 @@ class Rover:
     dt_s: float = 1e-3
     initial_x_m: float = 0.0
     effects: tuple[tuple[str, float], ...] = ()
+    rover_effects: tuple = ()
 
     def __post_init__(self):
         if self.options.vertical_balance:
@@ -152,13 +159,19 @@ class Rover:
             "t_coulomb": m.coulomb_friction_Nm, "w_coulomb": m.coulomb_smoothing_rad_s,
             "visc": m.viscous_friction_Nm_s_rad, "inertia": m.inertia_at_wheel_kg_m2,
             "shear_gain": terms.shear_gain, "bulldozing": terms.bulldozing_N_m3, "n1": terms.n1,
+            "r_roll": wheel.radius_m,
         }
+        self.applied_effects = RoverEffects(self.rover_effects)
+        self.rover_effects = self.applied_effects.items
+        self.applied_effects.plant_parameters(values)
         self._p = np.array([values[name] for name in PARAMETER_NAMES], dtype=float)
         self._codes = np.array(self.options.codes(), dtype=np.int64)
-        self._terrain = self.terrain.arrays()
+        tx, tzl, tzr = self.terrain.arrays()
+        self._terrain = (tx, *self.applied_effects.terrain(tx, tzl, tzr))
         self._table = np.stack(static_table(
             soil.bekker_modulus_N_m_n2(wheel.width_m), wheel.radius_m, wheel.width_m,
             soil.n, self._codes[3], GL_STATIC_NODES, GL_STATIC_WEIGHTS))
+        self._command = np.zeros(4)  # the duty commanded; _duty is what the motors get
         self._duty = np.zeros(4)
         self._steer = np.zeros(4)
         self.motor_faults = healthy_motors()  # injected actuator faults (`step`'s layout)
@@ -166,7 +179,7 @@ class Rover:
         # Compile the stepping loop now (0 steps: no state changes), not on the first
         # advance: the plant process says it is ready once its physics is compiled, and a
         # first request that compiles would reach the boards far too late.
-        self.advance(0, self._duty)
+        self.advance(0, self._command)
 
     def reset(self, x_m: float | None = None) -> None:
         self.state = np.zeros(S_SIZE)
@@ -176,13 +189,16 @@ class Rover:
         log_w, _, log_h = self._table
         self.state[S_POSE] = -math.exp(np.interp(math.log(quarter_weight), log_w, log_h))
         self._out = np.zeros(O_SIZE)
+        self.applied_effects.reset()
         # Settle the suspension (and the rigid chassis's pose) before the first step.
         self.step(np.zeros(4), dt_s=0.0)
 
     def _set_inputs(self, duty, steering_rad) -> None:
-        self._duty[:] = duty
-        if not all(-1.0 <= d <= 1.0 for d in self._duty.tolist()):  # also refuses NaN
-            raise ValueError(f"duty {self._duty.tolist()} outside [-1, 1]")
+        self._command[:] = duty
+        if not all(-1.0 <= d <= 1.0 for d in self._command.tolist()):  # also refuses NaN
+            raise ValueError(f"duty {self._command.tolist()} outside [-1, 1]")
+        self._duty[:] = (self.applied_effects.duty(self._command.tolist())
+                         if self.applied_effects.changes_duty else self._command)
         if steering_rad is not None:
             self._steer[:] = steering_rad
 
@@ -238,8 +254,12 @@ class Rover:
         return float(self._out[1]), float(self._out[2])
 
     def sensed(self) -> RoverSensed:
+        """What the sensors read now, the rover's sensor effects included."""
         s, o = self.state.tolist(), self._out.tolist()
-        return RoverSensed(s[S_T], s[S_V], o[0], o[1], o[2], s[S_OMEGA:S_OMEGA + 4],
+        velocity, accel = s[S_V], o[0]
+        if self.applied_effects.filters:
+            velocity, accel = self.applied_effects.read(s[S_T], velocity, accel)
+        return RoverSensed(s[S_T], velocity, accel, o[1], o[2], s[S_OMEGA:S_OMEGA + 4],
                            s[S_ANGLE:S_ANGLE + 4], s[S_STEER:S_STEER + 4],
                            o[O_CURRENT:O_CURRENT + 4])
 
@@ -257,7 +277,7 @@ class Rover:
         if sinkage_kinetic_m is not None:
             self.state[S_HK:S_HK + 4] = sinkage_kinetic_m
         self._out[0] = accel_m_s2
-        self.step(self._duty, dt_s=0.0)
+        self.step(self._command, dt_s=0.0)
         return self.truth()
 
     def static_loads(self, x_m: float, accel_m_s2: float = 0.0) -> np.ndarray:

@@ -55,6 +55,9 @@ PARAMETER_NAMES = (
     # Model effects (``kernel_terms``), neutral by default: shear gain, bulldozing
     # modulus K_b, slip-sinkage gain n1.
     "shear_gain", "bulldozing", "n1",
+    # The rolling radius of eq. (1)'s kinematics (r unless a rover effect changes it,
+    # `rover_hil.plant.effects`).
+    "r_roll",
 )
 
 # State vector layout.
@@ -99,10 +102,10 @@ def rover_step(state, duty, steer_cmd, dt, p, tx, tzl, tzr, codes, nodes, weight
                 snodes, sweights, table, out, motor_faults):
     (mass, wheelbase, track, cg_height, rigid, steer_tau, r, b, r_shear, cohesion, phi, k,
      kc, kphi, n, c1, c2, c3, sink_tau, volts_supply, resistance, kt, ke, gear, eta, i_max,
-     t_coulomb, w_coulomb, visc, inertia, shear_gain, bulldozing, n1) = (
+     t_coulomb, w_coulomb, visc, inertia, shear_gain, bulldozing, n1, r_roll) = (
         p[0], p[1], p[2], p[3], p[4], p[5], p[6], p[7], p[8], p[9], p[10], p[11], p[12],
         p[13], p[14], p[15], p[16], p[17], p[18], p[19], p[20], p[21], p[22], p[23], p[24],
-        p[25], p[26], p[27], p[28], p[29], p[30], p[31], p[32])
+        p[25], p[26], p[27], p[28], p[29], p[30], p[31], p[32], p[33])
     x = state[S_X]
     v = state[S_V]
     half_base = 0.5 * wheelbase
@@ -144,7 +147,7 @@ def rover_step(state, duty, steer_cmd, dt, p, tx, tzl, tzr, codes, nodes, weight
         if mode == MOTOR_STALLED:
             state[S_OMEGA + i] = 0.0
         omega = state[S_OMEGA + i]
-        rw = r * omega
+        rw = r_roll * omega
         dp = 0.0
         soil_torque = 0.0
         dp_w = dp_v = tq_w = tq_v = 0.0  # derivatives by ω and by v
@@ -186,9 +189,9 @@ def rover_step(state, duty, steer_cmd, dt, p, tx, tzl, tzr, codes, nodes, weight
             # World forces are sign·f(s(sign·rω, sign·v)): the signs cancel in the slopes.
             # res[9], res[10] are through the shear displacement (times the shear gain);
             # bulldozing has none at fixed hk, the part through n1·|s| is left out.
-            dp_w += weight * res[9] * s_u * r
+            dp_w += weight * res[9] * s_u * r_roll
             dp_v += weight * res[9] * s_w
-            tq_w += weight * res[10] * s_u * r
+            tq_w += weight * res[10] * s_u * r_roll
             tq_v += weight * res[10] * s_w
             hs = res[3]
             sinkage_slip += weight * abs(s)
