@@ -59,6 +59,27 @@ class DutyOutput:
             self.settled = self.target == self.applied
 
 
+def period_segments(output: DutyOutput, steps: int, n_steps: int, pwm_steps: int):
+    """The duties ``output`` holds over the next ``n_steps`` plant steps, from step count
+    ``steps`` on, updated every ``pwm_steps`` steps while they slew: (segments, new step
+    count), segments as (steps, duties). The boards send these to the plant; a run log's
+    replay computes the same."""
+    segments = []
+    while n_steps > 0:
+        phase = steps % pwm_steps
+        if phase == 0:
+            output.update()
+        if output.settled:
+            segments.append((n_steps, output.applied))
+            steps += n_steps
+            break
+        k = min(n_steps, pwm_steps - phase)
+        segments.append((k, output.applied))
+        steps += k
+        n_steps -= k
+    return segments, steps
+
+
 class Watchdog:
     """Trips when no valid SET_DUTY came for ``timeout_s`` of wall time, then latches.
 

@@ -52,7 +52,7 @@ from protocol import (
     link_budget,
 )
 
-from .actuators import DutyOutput, Watchdog
+from .actuators import DutyOutput, Watchdog, period_segments
 from .config import BoardConfig
 from .sensors import SensorModels
 from .telemetry import telemetry_fields, wire_time
@@ -241,22 +241,7 @@ class Board:
     def _advance(self, n_steps: int) -> None:
         """Run the plant ``n_steps`` in one request: the duties the output holds, updated
         every ``pwm_update_period_s`` while they slew, as (steps, duties) segments."""
-        output, pwm = self.output, self._pwm_steps
-        steps = self._steps
-        segments = []
-        while n_steps > 0:
-            phase = steps % pwm
-            if phase == 0:
-                output.update()
-            if output.settled:
-                segments.append((n_steps, output.applied))
-                steps += n_steps
-                break
-            k = min(n_steps, pwm - phase)
-            segments.append((k, output.applied))
-            steps += k
-            n_steps -= k
-        self._steps = steps
+        segments, self._steps = period_segments(self.output, self._steps, n_steps, self._pwm_steps)
         if segments:
             self.plant.step(segments, self.steer_setpoint)
 

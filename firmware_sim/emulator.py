@@ -131,6 +131,7 @@ class ServeOptions:
     model: str | None = None  # wheel model.json for the plant (rover-hil discrepancy --out)
     model_description: str = "built-in wheel model (paper dry sand, no effects)"
     faults: tuple = ()  # rover_hil.fault_catalog.FaultSpec, checked for this link
+    rover_effects: tuple = ()  # (name, values) the plant runs (rover_hil.plant.effects)
     new_host: str = "restart"  # lockstep: a new host session restarts the scenario, or "continue"
     force: bool = False  # overwrite an existing truth log
 
@@ -297,7 +298,8 @@ def serve(config: BoardConfig, options: ServeOptions, announce=print) -> dict:
             session += 1
             truth = session_truth_log(options.truth_log, session)
             plant = PlantLink(terrain=options.terrain, suspension=options.suspension,
-                              dt_s=options.plant_dt_s, model=options.model, truth_log=truth)
+                              dt_s=options.plant_dt_s, model=options.model, truth_log=truth,
+                              rover_effects=options.rover_effects)
             info.update(plant_pid=plant.pid, session=session, truth_log=truth)
             if options.ready_file:
                 _write_json_atomically(options.ready_file, info)
@@ -315,7 +317,7 @@ def serve(config: BoardConfig, options: ServeOptions, announce=print) -> dict:
 
         plant = PlantLink(terrain=options.terrain, suspension=options.suspension,
                           dt_s=options.plant_dt_s, truth_log=options.truth_log,
-                          model=options.model)
+                          model=options.model, rover_effects=options.rover_effects)
         ready()
         phase = "starting"
         emulator = Emulator(boards.link, config, plant,
@@ -328,6 +330,7 @@ def serve(config: BoardConfig, options: ServeOptions, announce=print) -> dict:
                 "paced": boards.paced, "time_mode": config.time_mode, "seed": config.seed,
                 "terrain": options.terrain_name, "truth_log": options.truth_log,
                 "model": options.model, "wheel_model": options.model_description,
+                "rover_effects": [[name, list(values)] for name, values in options.rover_effects],
                 "faults": [spec.text() for spec in options.faults]}
         announce(f"rover-hil boards listening on {boards.where} ({config.time_mode}, "
                  f"{boards.rate}, {'paced' if boards.paced else 'unpaced'}, terrain "

@@ -52,18 +52,22 @@ class _Stalled(Exception):
 
 class PlantLink:
     """``terrain`` is a terrain spec (a dict, `rover_hil.plant.terrain`); ``model`` the
-    path of a ``model.json`` the plant process loads itself."""
+    path of a ``model.json`` the plant process loads itself; ``rover_effects`` the rover
+    effects it runs besides (`rover_hil.plant.effects`, ``(name, values)``)."""
 
     def __init__(self, *, terrain: dict, suspension: str = "bogie", dt_s: float = 1e-3,
                  truth_log: str | None = None, model: str | None = None,
                  python: str = sys.executable, answer_bound_s: float = ANSWER_BOUND_S,
-                 on_stall=None):
+                 on_stall=None, rover_effects=()):
         command = [python, "-m", "rover_hil.plant", "--terrain", json.dumps(terrain),
                    "--suspension", suspension, "--dt", repr(dt_s)]
         if truth_log:
             command += ["--truth-log", str(truth_log)]
         if model:
             command += ["--model", os.fspath(model)]
+        if rover_effects:
+            command += ["--effects", json.dumps([[name, list(values)]
+                                                 for name, values in rover_effects])]
         self._stderr = tempfile.TemporaryFile()  # noqa: SIM115 - lives as long as the plant
         self.process = subprocess.Popen(command, stdin=subprocess.PIPE, stdout=subprocess.PIPE,
                                         stderr=self._stderr, bufsize=0, close_fds=True,

@@ -88,10 +88,15 @@ from .can_options import can_bus_options, can_config_from
                    "time, e.g. byte_loss:rate=0.01@2+3 (repeatable; `rover-hil faults` lists "
                    "the kinds). Added to the --scenario's [[faults]]; logged beside the truth "
                    "log (truth-faults.csv).")
+@click.option("--effect", "effect_specs", multiple=True, metavar="NAME=VALUE",
+              help="Run the plant with a rover effect, e.g. motor_friction=0.2 or "
+                   "motor_friction=0.2,0.01 (all its parameters in order; repeatable; "
+                   "`rover-hil effects` lists them). Overrides the same effect of the "
+                   "--scenario's [effects] and of the --model's.")
 @click.option("--json", "as_json", is_flag=True, help="Print the exit statistics as JSON.")
 def emulate(link, use_pty, port, pty_link, baud, pace, lockstep, terrain, scenario, suspension, seed,
             control_period, telemetry_rate, watchdog, response_time, truth_log, force, new_host,
-            ready_file, stats_file, model, fault_specs, as_json, **can_kwargs):
+            ready_file, stats_file, model, fault_specs, effect_specs, as_json, **can_kwargs):
     """Emulated rover boards and the plant behind them, until SIGINT, SIGTERM or SIGHUP.
 
     In --lockstep a new host session (an IDENTIFY after the plant has moved) starts the
@@ -112,6 +117,9 @@ def emulate(link, use_pty, port, pty_link, baud, pace, lockstep, terrain, scenar
     terrain_spec = _terrain(terrain)
     faults = _faults(scenario, fault_specs, link)
     model_description = _model_description(model)
+    rover_effects = _rover_effects(model, scenario, effect_specs)
+    if rover_effects:
+        model_description += f"; rover effects {', '.join(f'{n}={v[0]:g}' for n, v in rover_effects)}"
     try:
         config = BoardConfig(time_mode="lockstep" if lockstep else "realtime",
                              control_period_s=control_period, telemetry_rate_hz=telemetry_rate,
@@ -123,7 +131,8 @@ def emulate(link, use_pty, port, pty_link, baud, pace, lockstep, terrain, scenar
                            terrain_name=terrain, suspension=suspension, truth_log=truth_log,
                            ready_file=ready_file, stats_file=stats_file, link=link,
                            can=can_config, model=model, model_description=model_description,
-                           faults=faults, new_host=new_host, force=force)
+                           faults=faults, new_host=new_host, force=force,
+                           rover_effects=rover_effects)
     try:
         # With --json, stdout is the JSON alone: the human lines go to stderr.
         stats = serve(config, options, announce=lambda text: click.echo(text, err=as_json))
@@ -171,6 +180,32 @@ def _faults(scenario: str | None, specs: tuple[str, ...], link: str) -> tuple:
     except (FaultError, ScenarioError) as exc:
         raise click.UsageError(str(exc)) from None
     return tuple(faults)
+
+
+def _rover_effects(model: str | None, scenario: str | None, specs: tuple[str, ...]) -> tuple:
+    """The model file's rover effects, then the scenario's [effects], then --effect: a later
+    one replaces an earlier one of the same name."""
+    from rover_hil.plant.build import model_rover_effects
+    from rover_hil.plant.effects import RoverEffectError, parse_effect
+    from rover_hil.plant.terrain import TerrainError, parse_terrain
+    from rover_hil.scenarios import ScenarioError, load_scenario
+    from rover_hil.wheel.errors import ModelFileError
+
+    chosen: dict = {}
+    try:
+        if model is not None:
+            chosen.update(model_rover_effects(model))
+        if scenario is not None:
+            try:
+                parse_terrain(scenario)  # a terrain's short form has no effects
+            except TerrainError:
+                chosen.update(load_scenario(scenario).rover_effects)
+        chosen.update(parse_effect(text) for text in specs)
+    except ModelFileError as exc:
+        raise click.ClickException(str(exc)) from None
+    except (RoverEffectError, ScenarioError) as exc:
+        raise click.UsageError(str(exc)) from None
+    return tuple(chosen.items())
 
 
 def _model_description(path: str | None) -> str:

@@ -1,7 +1,7 @@
 """The plant as its own OS process, behind the emulated boards.
 
     python -m rover_hil.plant [--terrain SPEC] [--suspension bogie|rigid] [--dt S]
-        [--truth-log PATH] [--model MODEL.json]
+        [--truth-log PATH] [--model MODEL.json] [--effects JSON]
 
 ``--terrain`` is a terrain spec: a JSON object (``{"kind": "slope", "angle_deg": 4.3}``,
 see `rover_hil.plant.terrain`) or a short form (``flat``, ``slope:4.3:1.1``). The boards
@@ -38,6 +38,17 @@ def terrain_spec_argument(text: str) -> dict:
     return parse_terrain(text)
 
 
+def _effects_argument(text: str) -> tuple:
+    from .effects import RoverEffectError
+
+    try:
+        pairs = json.loads(text)
+        return tuple((str(name), tuple(values)) for name, values in pairs)
+    except (json.JSONDecodeError, TypeError, ValueError, RecursionError):
+        raise RoverEffectError(f"--effects {checks.shown(text)} is not a JSON list of "
+                               "[name, [values]]") from None
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(prog="python -m rover_hil.plant",
                                      description="The rover plant, served over stdin/stdout.")
@@ -47,6 +58,8 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--truth-log", default=None, help="ground-truth CSV file")
     parser.add_argument("--model", default=None,
                         help="wheel model (model.json from rover-hil discrepancy --out)")
+    parser.add_argument("--effects", default="[]",
+                        help='rover effects, JSON [["motor_friction", [0.2, 0.0]], ...]')
     args = parser.parse_args(argv)
     # Ctrl-C in a terminal reaches the whole process group: the boards stop the plant
     # themselves (end of file on stdin), so the plant must outlive the signal to flush.
@@ -58,6 +71,7 @@ def main(argv: list[str] | None = None) -> int:
     from rover_hil.wheel.errors import ModelFileError
 
     from .build import build_rover, load_plant_model
+    from .effects import RoverEffectError
     from .server import PlantServer, serve
 
     if not 1e-5 <= args.dt <= 0.1:
@@ -65,8 +79,10 @@ def main(argv: list[str] | None = None) -> int:
         return 2
     try:
         model = None if args.model is None else load_plant_model(args.model)
-        rover = build_rover(terrain_spec_argument(args.terrain), args.suspension, args.dt, model)
-    except (ModelFileError, TerrainError, ValueError) as exc:
+        rover_effects = _effects_argument(args.effects)
+        rover = build_rover(terrain_spec_argument(args.terrain), args.suspension, args.dt, model,
+                            rover_effects)
+    except (ModelFileError, TerrainError, RoverEffectError, ValueError) as exc:
         print(f"plant: {exc}", file=sys.stderr)
         return 2
     truth = None

@@ -31,6 +31,21 @@ def load_plant_model(path) -> WheelModel:
     return model
 
 
+def model_rover_effects(path) -> tuple:
+    """The rover effects a ``model.json`` carries (``"rover_effects"``: a run log's
+    discrepancy workflow writes them), checked; `ModelFileError` for ones it cannot run."""
+    import json
+
+    from .effects import RoverEffectError, checked
+
+    try:
+        data = json.loads(open(path, encoding="utf-8").read())
+        pairs = data.get("rover_effects", []) if isinstance(data, dict) else []
+        return checked((entry["name"], tuple(entry["values"])) for entry in pairs)
+    except (OSError, ValueError, TypeError, KeyError, RecursionError) as exc:
+        raise ModelFileError(f"{path}: its rover_effects cannot be run ({exc})") from None
+
+
 def describe_model(model: WheelModel | None, path=None) -> str:
     """One line naming a plant's wheel model: file, parameter set, effects."""
     if model is None:
@@ -41,16 +56,17 @@ def describe_model(model: WheelModel | None, path=None) -> str:
 
 
 def build_rover(terrain: dict, suspension: str = "bogie", dt_s: float = 1e-3,
-                model: WheelModel | None = None) -> Rover:
+                model: WheelModel | None = None, rover_effects=()) -> Rover:
     """The plant's rover on the terrain spec ``terrain``; ``model``'s physical part runs
-    (None: the paper's dry sand). Raises `TerrainError` or `ValueError` with one sentence."""
-    extra = {}
+    (None: the paper's dry sand), and the ``rover_effects`` (`rover_hil.plant.effects`).
+    Raises `TerrainError`, `RoverEffectError` or `ValueError` with one sentence."""
+    extra = {"rover_effects": tuple(rover_effects)}
     if model is not None:
         physical = model.physical()
-        extra = {"parameters": physical.parameters, "options": physical.options,
-                 "effects": physical.effects}
+        extra.update(parameters=physical.parameters, options=physical.options,
+                     effects=physical.effects)
     return Rover(geometry=RoverGeometry(suspension=suspension), terrain=terrain_from_spec(terrain),
                  dt_s=dt_s, **extra)
 
 
-__all__ = ["build_rover", "describe_model", "load_plant_model"]
+__all__ = ["build_rover", "describe_model", "load_plant_model", "model_rover_effects"]

@@ -21,6 +21,8 @@ examples of the format; a user passes a path to their own. A scenario file::
     wheel = "fl"
     start_s = 4.0                # board time; optional, default 0
     duration_s = 2.0             # optional, default to the end of the run
+    [effects]                    # optional: rover effects the plant runs (rover-hil effects)
+    motor_friction = [0.2, 0.01] # NAME = VALUE or [VALUES], in the effect's parameter order
 """
 
 from __future__ import annotations
@@ -34,6 +36,7 @@ from pathlib import Path
 from rover_hil import checks
 from rover_hil.fault_catalog import FaultError, fault_from_table
 from rover_hil.plant import terrain as terrains
+from rover_hil.plant.effects import RoverEffectError, checked
 
 if sys.version_info >= (3, 11):
     import tomllib
@@ -58,6 +61,7 @@ class Scenario:
     # How another process names this scenario: the built-in name or an absolute path.
     source_arg: str = ""
     faults: tuple = ()  # rover_hil.fault_catalog.FaultSpec, from [[faults]]
+    rover_effects: tuple = ()  # (name, values) from [effects] (rover_hil.plant.effects)
 
 
 def builtin_names() -> list[str]:
@@ -85,7 +89,7 @@ def scenario_from_toml(text: str, where: str) -> Scenario:
     except (tomllib.TOMLDecodeError, RecursionError) as exc:
         raise ScenarioError(f"{where}: not valid TOML ({exc})") from None
     unknown = sorted(set(data) - {"name", "description", "duration_s", "seed", "terrain",
-                                  "speed", "slip", "faults"})
+                                  "speed", "slip", "faults", "effects"})
     if unknown:
         raise ScenarioError(f"{where}: unknown key(s) {', '.join(unknown)}")
     duration, seed, name, description = _checked_header(data, where)
@@ -101,6 +105,7 @@ def scenario_from_toml(text: str, where: str) -> Scenario:
         slip=dict(data.get("slip", {})),
         source=where,
         faults=_faults(data.get("faults", []), where),
+        rover_effects=_effects(data.get("effects", {}), where),
     )
 
 
@@ -129,6 +134,17 @@ def _faults(tables, where: str) -> tuple:
                      for index, table in enumerate(tables))
     except FaultError as exc:
         raise ScenarioError(str(exc)) from None
+
+
+def _effects(table, where: str) -> tuple:
+    """The ``[effects]`` table: ``NAME = VALUE`` or ``NAME = [VALUES]``, each checked."""
+    if not isinstance(table, dict):
+        raise ScenarioError(f"{where}: effects must be a table ([effects])")
+    try:
+        return checked((name, value if isinstance(value, list) else (value,))
+                       for name, value in table.items())
+    except RoverEffectError as exc:
+        raise ScenarioError(f"{where}: [effects]: {exc}") from None
 
 
 def _checked_header(data: dict, where: str) -> tuple[float, int, str, str]:

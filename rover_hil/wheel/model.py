@@ -176,7 +176,10 @@ class WheelModel:
         write_atomically(path, self.to_json() + "\n", "model file")
 
 
-_MODEL_KEYS = ("format", "version", "parameters", "options", "effects", "calibration")
+# "rover_effects" belongs to the rover, not the wheel: the plant's effects
+# (rover_hil.plant.effects), which `rover_hil.plant.build.model_rover_effects` reads.
+_MODEL_KEYS = ("format", "version", "parameters", "options", "effects", "calibration",
+               "rover_effects")
 _EFFECT_KEYS = ("name", "value", "parameter", "unit")
 _PARAMETER_KEYS = ("name", "description", "soil", "wheel")
 
