@@ -25,6 +25,7 @@ _COMMANDS = {
     "drive": "drive",
     "demo": "demo",
     "can-decode": "can_decode",
+    "campaign": "campaign",
 }
 
 

@@ -85,12 +85,15 @@ def stop_emulator(process, info: dict | None, timeout_s: float = 15.0) -> list[i
 
 def run_scenario(out_dir: Path, scenario, controller, *, seed: int, pace: bool = False,
                  link: str = "serial", progress=None, stops=None,
-                 force: bool = False) -> tuple[dict, dict | None]:
+                 force: bool = False, model: str | None = None,
+                 fault_is_error: bool = True) -> tuple[dict, dict | None]:
     """``controller`` on ``scenario``: boards and station in separate processes, in lockstep.
     Writes ``link.csv``, ``truth.csv`` (and ``can.log`` over CAN) into ``out_dir``; returns
     the station's summary, with the truth metrics under ``truth``, and the ground truth
     (`rover_hil.reports.traction.load_truth`); an interrupted run's summary only, and
-    None. A non-empty ``out_dir`` (an earlier run) is refused unless ``force``."""
+    None. A non-empty ``out_dir`` (an earlier run) is refused unless ``force``. ``model``: the
+    plant's wheel model file (``emulate --model``). A run the boards stopped with a FAULT
+    is a `RunError` unless not ``fault_is_error`` (a campaign's failing run, measured)."""
     from rover_hil.reports.traction import load_truth, run_metrics
 
     try:
@@ -98,7 +101,8 @@ def run_scenario(out_dir: Path, scenario, controller, *, seed: int, pace: bool =
     except OutputError as exc:
         raise RunError(str(exc)) from None
     process, info = start_emulator(out_dir, terrain=scenario.source_arg, seed=seed, pace=pace,
-                                   link=link, extra=("--force",) if force else ())
+                                   link=link, extra=(("--force",) if force else ())
+                                   + (("--model", str(model)) if model else ()))
     try:
         can = CanConfig(log=str(out_dir / "can.log")) if link == "can" else None
         summary = run_station(link_from_ready(info, can=can), controller=controller,
@@ -110,7 +114,7 @@ def run_scenario(out_dir: Path, scenario, controller, *, seed: int, pace: bool =
         orphans = stop_emulator(process, info)
     if orphans:
         raise RunError(f"the plant process {orphans} outlived the emulator (killed now)")
-    if summary["stopped_by"].startswith("fault"):
+    if fault_is_error and summary["stopped_by"].startswith("fault"):
         raise RunError(f"the board reported a fault ({summary['fault']['fault_flags']})")
     if summary["stopped_by"] == "interrupted":
         return summary, None
