@@ -33,6 +33,7 @@ LAYERS = {
     "rover_hil.discrepancy": "discrepancy",
     "rover_hil.reports": "reports",
     "rover_hil.scenarios": "scenarios",
+    "rover_hil.campaign": "campaign",
     "rover_hil.cli": "cli",
     "rover_hil.__main__": "entry point",
     "rover_hil": "rover_hil",  # the package itself: its version
@@ -54,7 +55,9 @@ ALLOWED = {
     "reports": {"plant", "plant.channel", "wheel", "units", "outputs"},
     "scenarios": {"host", "plant", "plant.channel", "link", "wheel", "protocol", "reports",
                   "fault_catalog", "units", "outputs"},
-    "cli": {"scenarios", "host", "plant", "plant.channel", "firmware_sim", "link", "wheel",
+    "campaign": {"scenarios", "host", "plant", "plant.channel", "firmware_sim", "link", "wheel",
+                 "protocol", "reports", "fault_catalog", "units", "outputs", "rover_hil"},
+    "cli": {"campaign", "scenarios", "host", "plant", "plant.channel", "firmware_sim", "link", "wheel",
             "discrepancy", "reports", "protocol", "fault_catalog", "units", "rover_hil",
             "outputs"},
     "entry point": {"cli"},

@@ -58,14 +58,18 @@ class Progress:
 
 @contextlib.contextmanager
 def open_cluster(workers: int | None = None, scheduler: str | None = None):
-    """A ``distributed.Client`` and the dashboard's address (None without one)."""
+    """A ``distributed.Client`` and the dashboard's address (None without one). A scheduler
+    is waited for as long as Dask's ``distributed.comm.timeouts.connect`` (30 s; the
+    environment's ``DASK_DISTRIBUTED__COMM__TIMEOUTS__CONNECT``)."""
+    import dask
     from distributed import Client, LocalCluster
 
     cluster = None
     try:
         if scheduler is not None:
             try:
-                client = Client(scheduler, timeout=15)
+                client = Client(scheduler,
+                                timeout=dask.config.get("distributed.comm.timeouts.connect"))
             except (OSError, TimeoutError, ValueError) as exc:
                 raise EngineError(f"cannot reach the Dask scheduler {scheduler}: "
                                   f"{exc or type(exc).__name__}") from None

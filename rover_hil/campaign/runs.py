@@ -89,7 +89,7 @@ class RunSpec:
                 f"--scenario {f}/scenario.toml --seed {self.seed}{model} --truth-log "
                 f"{f}/truth.csv --ready-file {f}/ready.json --force & rover-hil drive "
                 f"--ready-file {f}/ready.json --scenario {f}/scenario.toml --controller "
-                f"{self.controller}{sets} --log {f}/link.csv --force; kill $!")
+                f"{self.controller}{sets} --log {f}/link.csv --force; kill $!; wait $!")
 
 
 def _setting_text(value) -> str:
