@@ -58,6 +58,23 @@ def _parse_noise(values) -> dict[str, float]:
     return out
 
 
+def _parse_run_noise(values) -> dict[str, float]:
+    from rover_hil.discrepancy.runs.log import CHANNELS as RUN_CHANNELS
+
+    out = {}
+    for text in (v for item in values for v in item.split(",") if v.strip()):
+        name, _, number = text.partition("=")
+        try:
+            sigma = float(number)
+        except ValueError:
+            sigma = float("nan")
+        if name.strip() not in RUN_CHANNELS or not sigma > 0:
+            raise click.BadParameter(f"{text!r}: write COLUMN=SIGMA with COLUMN one of "
+                                     f"{', '.join(RUN_CHANNELS)} and σ > 0", param_hint="--noise")
+        out[name.strip()] = sigma
+    return out
+
+
 def _starting_model(ctx, params_name: str | None, flags: dict, radius, width) -> WheelModel:
     explicit = [name for name in _OPTION_FLAGS
                 if ctx.get_parameter_source(name) not in (click.core.ParameterSource.DEFAULT,
@@ -90,7 +107,18 @@ def _starting_model(ctx, params_name: str | None, flags: dict, radius, width) ->
 
 
 @click.command()
-@click.argument("data", type=click.Path(dir_okay=False, path_type=Path))
+@click.argument("data", nargs=-1, required=True, type=click.Path(dir_okay=False, path_type=Path))
+@click.option("--kind", type=click.Choice(("wheel", "run")), default="wheel", show_default=True,
+              help="wheel: DATA is one CSV of steady-state single-wheel points; run: DATA are "
+                   "run logs (drive --log, or can-decode's CSV), replayed open loop through the "
+                   "plant and fitted jointly.")
+@click.option("--terrain", "terrains", multiple=True, metavar="SPEC|SCENARIO",
+              help="--kind run: the terrain each log was driven on (one for all, or one per "
+                   "log, then per --holdout-log, in order).")
+@click.option("--holdout-log", "holdout_logs", multiple=True, metavar="LOG",
+              type=click.Path(dir_okay=False, path_type=Path),
+              help="--kind run: a log never fitted, scored before and after (default: the "
+                   "last third of every log is held out).")
 @click.option("--columns", "columns", multiple=True, metavar="MAP",
               help="Map file columns to fields: TARGET=COLUMN, TARGET=COLUMN*FACTOR or "
                    "TARGET=COLUMN/DIVISOR, comma-separated or repeated. Targets: slip, load_N, "
@@ -147,7 +175,8 @@ def _starting_model(ctx, params_name: str | None, flags: dict, radius, width) ->
               help="Print summary.json to stdout (progress stays on stderr).")
 @click.option("--quiet", is_flag=True, help="No progress messages.")
 @click.pass_context
-def discrepancy(ctx, data, columns, where, holdout, params_name, soil_mode, calibrate_names,
+def discrepancy(ctx, data, kind, terrains, holdout_logs, columns, where, holdout, params_name,
+                soil_mode, calibrate_names,
                 bounds, rig_file, effect_names, noise, wheel_radius, wheel_width, starts, out_dir,
                 force, no_plots, as_json, quiet, **flags):
     """Find where the wheel model and the measurements in DATA disagree, name the missing
@@ -155,7 +184,10 @@ def discrepancy(ctx, data, columns, where, holdout, params_name, soil_mode, cali
 
     DATA is a CSV of steady-state single-wheel points: slip, load_N and one or more of
     drawbar_pull_N, torque_Nm, sinkage_m (other names and units via --columns), optional
-    experiment (points measured together). Results go to --out DIR.
+    experiment (points measured together). With --kind run, DATA are run logs (the
+    emulated rover or the real one), replayed through the plant with the duties the host
+    commanded, and the rover effects are tested (docs/discrepancy-runs.md). Results go
+    to --out DIR.
 
     \b
     Examples:
@@ -168,7 +200,26 @@ def discrepancy(ctx, data, columns, where, holdout, params_name, soil_mode, cali
       rover-hil discrepancy cmu.csv --columns drawbar_pull_N=Fx_drawbar_N,load_N=Fz_load_N \\
           --where wheel=grouser --where beta_deg=0 --where 'slip>-0.05' \\
           --params out/smooth/model.json --rig out/smooth/rig.json --out out/grouser
+      # a run log of the rover on the fig12 terrain, a second one held out
+      rover-hil discrepancy run.csv --kind run --terrain fig12 --holdout-log run2.csv \\
+          --out out/run
     """
+    if kind == "run":
+        from .discrepancy_run import WHEEL_ONLY, analyse_runs
+
+        given = [name for name in WHEEL_ONLY if ctx.get_parameter_source(name) not in
+                 (click.core.ParameterSource.DEFAULT, None)]
+        if given:
+            raise click.UsageError(f"--{given[0].replace('_', '-').removesuffix('-file')} is for "
+                                   f"single-wheel data, not --kind run")
+        analyse_runs(data, terrains, holdout_logs, params_name, _split_list(effect_names, ""),
+                     _parse_run_noise(noise), out_dir, force, not no_plots, as_json, quiet)
+        return
+    if terrains or holdout_logs:
+        raise click.UsageError("--terrain and --holdout-log are for --kind run")
+    if len(data) != 1:
+        raise click.UsageError(f"--kind wheel takes one DATA file, not {len(data)}")
+    data = data[0]
     try:
         # Before any fitting: a folder that cannot be written fails now, not after the fit.
         check_out_dir(out_dir, force=force)

@@ -35,11 +35,12 @@ def model_rover_effects(path) -> tuple:
     """The rover effects a ``model.json`` carries (``"rover_effects"``: a run log's
     discrepancy workflow writes them), checked; `ModelFileError` for ones it cannot run."""
     import json
+    from pathlib import Path
 
-    from .effects import RoverEffectError, checked
+    from .effects import checked
 
     try:
-        data = json.loads(open(path, encoding="utf-8").read())
+        data = json.loads(Path(path).read_text(encoding="utf-8"))
         pairs = data.get("rover_effects", []) if isinstance(data, dict) else []
         return checked((entry["name"], tuple(entry["values"])) for entry in pairs)
     except (OSError, ValueError, TypeError, KeyError, RecursionError) as exc:

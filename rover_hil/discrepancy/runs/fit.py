@@ -1,0 +1,253 @@
+"""Fitting run logs: the soil's parameters and rover effects, jointly over several logs.
+
+A parameter vector holds soil parameters (`rover_hil.discrepancy.parameters`, in the
+units users read, moduli in log space) and rover-effect parameters
+(`rover_hil.plant.effects`, within their physical ranges). Residuals are
+(replayed − measured)/σ per channel over every log's fitted samples, times
+√(n_eff/n), the channel's effective share of independent samples (Bartlett's lag-one
+correction, from the baseline's residuals): autocorrelated residuals carry fewer
+independent values than samples, and the information criterion counts only those.
+
+The accelerometer's power-up bias is a nuisance offset fitted in closed form per log,
+bounded by three times the boards' documented bias (``SensorConfig.accel_bias_m_s2``):
+an offset beyond that is not the sensor's power-up bias but an effect (``imu_bias``).
+
+Each replay costs a whole run of the plant, so a fit works with few of them: scipy's
+trust-region least squares with the Jacobian computed once by finite differences at the
+start (a chord method: every iteration costs one replay), a few iterations, and the
+Jacobian recomputed at the optimum only where an interval is needed.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+from scipy.optimize import least_squares
+
+from firmware_sim.config import SensorConfig
+from protocol import MESSAGES
+from rover_hil.plant.effects import LIBRARY as ROVER_EFFECTS
+from rover_hil.wheel.model import WheelModel
+
+from ..parameters import SOIL_PARAMETERS, get_value, set_values
+from .log import CHANNELS
+from .replay import Replay
+
+ACCEL_OFFSET_BOUND_M_S2 = 3.0 * SensorConfig.accel_bias_m_s2
+_RESOLUTION = {f.name: float(f.scale) / math.sqrt(12.0) if f.scale else 0.0
+               for f in MESSAGES["TELEMETRY"].fields}
+# Finite-difference steps, as a share of a parameter's (internal) range: small for the soil,
+# whose effect is smooth; larger for an effect probed from its neutral value, where some
+# (a deadband, Coulomb friction) start with a kink.
+SOIL_PROBE_FRACTION = 0.005
+EFFECT_PROBE_FRACTION = 0.05
+MAX_EVALUATIONS = 6
+
+
+@dataclass(frozen=True)
+class Param:
+    """One free parameter: a soil parameter by name, or ``effect.parameter``."""
+
+    name: str
+    unit: str
+    lower: float
+    upper: float
+    neutral: float
+    log: bool = False
+    effect: str | None = None
+    index: int = 0  # of the effect's parameters
+
+    def to_internal(self, value):
+        return math.log(value) if self.log else float(value)
+
+    def from_internal(self, u):
+        return math.exp(u) if self.log else float(u)
+
+
+def soil_param(name: str, model: WheelModel) -> Param:
+    p = SOIL_PARAMETERS[name]
+    return Param(name, p.unit, p.lower, p.upper, get_value(model, name), p.log)
+
+
+def effect_params(effect_name: str) -> list[Param]:
+    effect = ROVER_EFFECTS[effect_name]
+    return [Param(f"{effect_name}.{p.name}", p.unit, p.range[0], p.range[1], p.default,
+                  effect=effect_name, index=k) for k, p in enumerate(effect.parameters)]
+
+
+def noise_floor(column: str, period_s: float = 0.01) -> float:
+    """What a reading is not known better than: the wire's step, and for a wheel speed from
+    encoder counts one count per period (uniform quantisation, step/√12)."""
+    floor = _RESOLUTION.get(column, 0.0)
+    if column.startswith("omega_"):
+        count_rad = 2.0 * math.pi / SensorConfig.encoder_counts_per_rev
+        floor = max(floor, count_rad / period_s / math.sqrt(12.0))
+    return floor
+
+
+@dataclass
+class RunData:
+    """The logs, their replays, what is fitted (``fit_mask`` per log: samples the fit
+    sees), the channels' σ and effective-sample factors."""
+
+    replays: list[Replay]
+    fit_masks: list[np.ndarray]
+    sigma: dict[str, float] = field(default_factory=dict)
+    share: dict[str, float] = field(default_factory=dict)  # n_eff / n per channel
+
+    def channels(self) -> list[str]:
+        return [c for c in CHANNELS if c in self.sigma]
+
+
+def predict(data: RunData, model: WheelModel, params: list[Param], values) -> list[dict]:
+    """Every log's replayed channels with ``params`` at ``values``."""
+    soil = {p.name: v for p, v in zip(params, values, strict=True) if p.effect is None}
+    effects: dict[str, list[float]] = {}
+    for p, v in zip(params, values, strict=True):
+        if p.effect is not None:
+            effects.setdefault(p.effect, list(ROVER_EFFECTS[p.effect].defaults))[p.index] = v
+    m = set_values(model, soil) if soil else model
+    rover_effects = tuple((name, tuple(vals)) for name, vals in effects.items())
+    return [replay.run(m, rover_effects) for replay in data.replays]
+
+
+def residuals(data: RunData, predicted: list[dict], masks=None) -> dict[str, np.ndarray]:
+    """Raw residuals (replayed − measured) per channel over the masked samples of every
+    log, the accelerometer's nuisance offset removed, NaN where nothing was measured."""
+    masks = data.fit_masks if masks is None else masks
+    out: dict[str, list[np.ndarray]] = {c: [] for c in CHANNELS}
+    for replay, pred, mask, fitted in zip(data.replays, predicted, masks, data.fit_masks,
+                                          strict=True):
+        for c in CHANNELS:
+            r = pred[c] - replay.log.measured[c]
+            if c == "accel_x_m_s2":  # the offset from the fitted samples only
+                finite = np.isfinite(r) & fitted
+                if finite.any():
+                    r = r - float(np.clip(np.mean(r[finite]), -ACCEL_OFFSET_BOUND_M_S2,
+                                          ACCEL_OFFSET_BOUND_M_S2))
+            out[c].append(np.where(mask, r, np.nan))
+    return {c: np.concatenate(v) for c, v in out.items()}
+
+
+def weighted(data: RunData, raw: dict[str, np.ndarray]) -> np.ndarray:
+    parts = []
+    for c in data.channels():
+        r = raw[c]
+        r = r[np.isfinite(r)]
+        parts.append(r / data.sigma[c] * math.sqrt(data.share[c]))
+    return np.concatenate(parts)
+
+
+def chi2(data: RunData, raw) -> float:
+    return float(np.sum(weighted(data, raw) ** 2))
+
+
+def effective_count(data: RunData, raw) -> float:
+    return float(sum(np.isfinite(raw[c]).sum() * data.share[c] for c in data.channels()))
+
+
+@dataclass
+class RunFit:
+    params: list[Param]
+    values: list[float]
+    chi2: float
+    raw: dict[str, np.ndarray]
+    predicted: list[dict]
+    jacobian: np.ndarray | None = None
+    evaluations: int = 0
+
+    def value(self, name: str) -> float:
+        return self.values[[p.name for p in self.params].index(name)]
+
+    def standard_errors(self) -> list[float]:
+        if self.jacobian is None:
+            return [math.nan] * len(self.params)
+        try:
+            cov = np.linalg.pinv(self.jacobian.T @ self.jacobian)
+        except np.linalg.LinAlgError:
+            return [math.nan] * len(self.params)
+        se_internal = np.sqrt(np.maximum(np.diag(cov), 0.0))
+        # back to user units (log parameters: SE ≈ value · SE of the log)
+        return [float(s * v) if p.log else float(s)
+                for p, v, s in zip(self.params, self.values, se_internal, strict=True)]
+
+
+def _probe(p: Param, u: float) -> float:
+    lo, hi = p.to_internal(p.lower), p.to_internal(p.upper)
+    step = (SOIL_PROBE_FRACTION if p.effect is None else EFFECT_PROBE_FRACTION) * (hi - lo)
+    return step if u + step <= hi else -step
+
+
+def fit(data: RunData, model: WheelModel, params: list[Param], start: list[float],
+        base: RunFit | None = None, base_jacobian: np.ndarray | None = None,
+        max_evaluations: int = MAX_EVALUATIONS) -> RunFit:
+    """Least squares over ``params`` from ``start``. ``base`` (the fit at ``start``) and
+    ``base_jacobian`` (columns for the leading parameters, at ``start``) save replays."""
+    evaluations = 0
+    cache: dict[tuple, tuple] = {}
+
+    def evaluate(u):
+        nonlocal evaluations
+        key = tuple(np.round(u, 12))
+        if key not in cache:
+            values = [p.from_internal(x) for p, x in zip(params, u, strict=True)]
+            predicted = predict(data, model, params, values)
+            raw = residuals(data, predicted)
+            evaluations += 1
+            cache[key] = (weighted(data, raw), raw, predicted)
+        return cache[key]
+
+    u0 = np.array([p.to_internal(v) for p, v in zip(params, start, strict=True)])
+    if base is not None:
+        cache[tuple(np.round(u0, 12))] = (weighted(data, base.raw), base.raw, base.predicted)
+    r0 = evaluate(u0)[0]
+    known = 0 if base_jacobian is None else base_jacobian.shape[1]
+    columns = [] if base_jacobian is None else [base_jacobian[:, k] for k in range(known)]
+    for k in range(known, len(params)):
+        u = u0.copy()
+        h = _probe(params[k], u0[k])
+        u[k] += h
+        columns.append((evaluate(u)[0] - r0) / h)
+    jacobian = np.column_stack(columns) if columns else np.zeros((r0.size, 0))
+    lower = np.array([p.to_internal(p.lower) for p in params])
+    upper = np.array([p.to_internal(p.upper) for p in params])
+    if params and max_evaluations > 0:
+        solution = least_squares(lambda u: evaluate(np.clip(u, lower, upper))[0], u0,
+                                 jac=lambda u: jacobian, bounds=(lower, upper),
+                                 max_nfev=max_evaluations, x_scale="jac")
+        best = np.clip(solution.x, lower, upper)
+        # the best point evaluated (the chord steps are not always downhill)
+        candidates = [(float(np.sum(v[0] ** 2)), k) for k, v in cache.items()]
+        best_chi2, best_key = min(candidates)
+        if float(np.sum(evaluate(best)[0] ** 2)) > best_chi2:
+            best = np.array(best_key)
+    else:
+        best = u0
+    r, raw, predicted = evaluate(best)
+    values = [p.from_internal(x) for p, x in zip(params, best, strict=True)]
+    return RunFit(params, values, float(np.sum(r ** 2)), raw, predicted, jacobian, evaluations)
+
+
+def refresh_jacobian(data: RunData, model: WheelModel, result: RunFit) -> RunFit:
+    """The Jacobian at the optimum (for intervals): one replay per parameter."""
+    params = result.params
+    u0 = np.array([p.to_internal(v) for p, v in zip(params, result.values, strict=True)])
+    r0 = weighted(data, result.raw)
+    columns = []
+    for k, p in enumerate(params):
+        u = u0.copy()
+        h = 0.2 * _probe(p, u0[k])
+        u[k] += h
+        values = [q.from_internal(x) for q, x in zip(params, u, strict=True)]
+        r = weighted(data, residuals(data, predict(data, model, params, values)))
+        columns.append((r - r0) / h)
+    result.jacobian = np.column_stack(columns) if columns else result.jacobian
+    result.evaluations += len(params)
+    return result
+
+
+__all__ = ["ACCEL_OFFSET_BOUND_M_S2", "Param", "RunData", "RunFit", "chi2", "effect_params",
+           "effective_count", "fit", "noise_floor", "predict", "refresh_jacobian", "residuals",
+           "soil_param", "weighted"]

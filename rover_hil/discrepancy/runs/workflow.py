@@ -1,0 +1,352 @@
+"""The discrepancy workflow on whole run logs: replay, calibrate, detect, localise, name,
+and show the gap shrink, with the acceptance rules of the single-wheel workflow
+(`rover_hil.discrepancy.workflow`) on one noise scale.
+
+1. Replay every log open loop (`replay`), estimate each channel's noise and its
+   correlation from the residuals' successive differences (`diagnostics.noise_of`).
+2. Calibrate the soil (friction angle and shear modulus: what a rover's traction
+   identifies) by least squares over every log's fitted samples (`fit`).
+3. Detect: lack of fit (χ² against its degrees of freedom, on effective counts),
+   residual autocorrelation and residual–input cross-correlation per channel, and
+   localise per channel and terrain segment and in time.
+4. Name: each rover effect of the library is probed at the calibrated soil (one replay
+   per parameter; the χ² a linear step would remove is reported), then fitted with the
+   soil from there. One is accepted only if
+   ΔBIC ≥ ``accept_delta_bic``, its 95 % interval excludes its neutral value, it is not
+   pressed against its range, it explains at least ``min_explained_fraction`` of the
+   excess misfit (or leaves none the lack-of-fit test detects), and the error on the
+   held-out samples falls by more than ``holdout_gain_se`` standard errors of the paired
+   gain (over the effective number of samples). Two that pass
+   within ``ambiguity_delta_bic`` of each other are ``ambiguous``.
+5. Held out: the last third of every log (by time), or whole held-out logs.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+from scipy.stats import chi2 as chi2_distribution
+
+from rover_hil.plant.effects import LIBRARY as ROVER_EFFECTS
+from rover_hil.wheel.model import WheelModel
+
+from ..settings import Settings
+from . import diagnostics as D
+from .fit import (
+    RunData,
+    RunFit,
+    effect_params,
+    effective_count,
+    fit,
+    predict,
+    refresh_jacobian,
+    residuals,
+    soil_param,
+    weighted,
+)
+from .log import CHANNELS
+from .replay import Replay
+
+RUN_SOIL_PARAMETERS = ("friction_angle_deg", "shear_deformation_m")
+HOLDOUT_FRACTION = 1.0 / 3.0
+MIN_HELD_OUT = 20  # held-out samples a gain is judged on
+REFINEMENTS = 3  # fresh Jacobians for a candidate that passes ΔBIC (the chord is crude)
+REFINED = 2  # how many of the best first-pass candidates are refined
+
+
+@dataclass
+class RunCandidate:
+    name: str
+    fit: RunFit
+    delta_bic: float
+    explained: float
+    lack_of_fit_p: float
+    values: list[float]
+    ci: list[tuple[float, float]]
+    holdout_gain: dict
+    reasons: list[str] = field(default_factory=list)
+    linear_delta_chi2: float = 0.0
+
+    @property
+    def accepted(self) -> bool:
+        return not self.reasons
+
+    def to_dict(self) -> dict:
+        effect = ROVER_EFFECTS[self.name]
+        return {"name": self.name, "parameters": [p.name for p in effect.parameters],
+                "units": [p.unit for p in effect.parameters], "values": self.values,
+                "ci": [list(c) for c in self.ci], "delta_bic": self.delta_bic,
+                "explained_fraction": self.explained, "lack_of_fit_p": self.lack_of_fit_p,
+                "holdout_gain": self.holdout_gain, "linear_delta_chi2": self.linear_delta_chi2,
+                "accepted": self.accepted, "reasons": self.reasons}
+
+
+@dataclass
+class RunResult:
+    verdict: str
+    data: RunData
+    held_out: RunData | None
+    start_model: WheelModel
+    baseline: RunFit
+    final: RunFit
+    candidates: list[RunCandidate]
+    accepted: list[RunCandidate]
+    noise: dict[str, dict]
+    detection: dict
+    ambiguous: list[str] | None
+    unexplained: dict | None
+    settings: Settings
+    timings: dict
+    messages: list[str]
+    held_out_predictions: dict = field(default_factory=dict)  # "baseline"/"final" → per log
+
+
+def _lack_of_fit(data: RunData, result: RunFit) -> tuple[float, float]:
+    n = effective_count(data, result.raw)
+    dof = max(1.0, n - len(result.params))
+    return float(chi2_distribution.sf(result.chi2, dof)), dof
+
+
+def _bic(data: RunData, result: RunFit) -> float:
+    return result.chi2 + len(result.params) * math.log(max(2.0, effective_count(data, result.raw)))
+
+
+def _gain(data: RunData, base_raw: dict, final_raw: dict) -> dict:
+    """Paired held-out gain, baseline χ² − final χ² per sample summed over the channels,
+    with the standard error of its mean over the effective number of samples (the noise's
+    correlation, as everywhere else in the workflow)."""
+    per_sample, scored = None, None
+    for c in data.channels():
+        b, f = base_raw[c], final_raw[c]
+        ok = np.isfinite(b) & np.isfinite(f)
+        gain = np.where(ok, (np.nan_to_num(b) ** 2 - np.nan_to_num(f) ** 2) / data.sigma[c] ** 2,
+                        0.0)
+        per_sample = gain if per_sample is None else per_sample + gain
+        scored = ok if scored is None else scored | ok
+    if per_sample is None or scored.sum() < MIN_HELD_OUT:
+        return {"mean": math.nan, "se": math.nan, "n": 0, "passes": False}
+    per_sample = per_sample[scored]
+    share = min(data.share.values()) if data.share else 1.0
+    n_eff = max(2.0, per_sample.size * share)
+    mean = float(per_sample.mean())
+    se = float(per_sample.std(ddof=1) / math.sqrt(n_eff))
+    return {"mean": mean, "se": se, "n": int(per_sample.size),
+            "passes": bool(mean > 0 and mean > 2.0 * se)}
+
+
+def _held_out_raw(data: RunData, held_out: RunData | None, fitted: RunFit,
+                  model: WheelModel) -> dict:
+    """Residuals on the held-out samples: the rest of each fitted log's replay, or the
+    held-out logs replayed with the fit's values."""
+    if held_out is None:
+        complement = [~m for m in data.fit_masks]
+        return residuals(data, fitted.predicted, complement)
+    predicted = predict(held_out, model, fitted.params, fitted.values)
+    return residuals(held_out, predicted)
+
+
+def run_log_discrepancy(replays: list[Replay], start_model: WheelModel,
+                        held_out: list[Replay] | None = None,
+                        settings: Settings | None = None) -> RunResult:
+    settings = settings or Settings()
+    timings: dict[str, float] = {}
+    t_start = time.perf_counter()
+    messages: list[str] = []
+    if held_out:
+        masks = [np.ones(r.log.time_s.size, dtype=bool) for r in replays]
+    else:
+        masks = [r.log.time_s <= r.log.time_s[0] + (1 - HOLDOUT_FRACTION) * r.log.duration_s
+                 for r in replays]
+    data = RunData(replays, masks)
+    held = None
+    if held_out:
+        held = RunData(held_out, [np.ones(r.log.time_s.size, dtype=bool) for r in held_out])
+
+    # 1. Replay and noise.
+    library = [n for n in (settings.library or ROVER_EFFECTS) if n in ROVER_EFFECTS]
+    soil = [soil_param(n, start_model) for n in RUN_SOIL_PARAMETERS]
+    start_values = [p.neutral for p in soil]
+    first = predict(data, start_model, soil, start_values)
+    raw0 = residuals(data, first)
+    noise = {}
+    for c in CHANNELS:
+        if np.isfinite(raw0[c]).sum() >= 10:
+            noise[c] = D.noise_of(raw0[c], c, float(np.median(np.diff(replays[0].log.time_s))))
+            if c in settings.noise:
+                noise[c]["sigma"] = settings.noise[c]
+    data.sigma = {c: v["sigma"] for c, v in noise.items()}
+    data.share = {c: v["share"] for c, v in noise.items()}
+    if held is not None:
+        held.sigma, held.share = data.sigma, data.share
+    timings["replay"] = time.perf_counter() - t_start
+
+    # 2. Calibrate.
+    settings.say("calibrating the soil on the replayed logs")
+    start_fit = RunFit(soil, start_values, float(np.sum(weighted(data, raw0) ** 2)), raw0, first)
+    baseline = fit(data, start_model, soil, start_values, base=start_fit)
+    timings["calibrate"] = time.perf_counter() - t_start
+    base_p, base_dof = _lack_of_fit(data, baseline)
+    misfit = base_p < settings.detection_alpha
+    excess = max(baseline.chi2 - base_dof, 0.0)
+
+    # 3. Detect and localise.
+    detection = detect(data, baseline, base_p, base_dof)
+    timings["detect"] = time.perf_counter() - t_start
+
+    # 4. Name: probe every effect, fit the most promising.
+    settings.say("probing the rover effects")
+    r_base = weighted(data, baseline.raw)
+    base_jacobian = baseline.jacobian
+    probes = []
+    for name in library:
+        params = effect_params(name)
+        probe = fit(data, start_model, [*soil, *params], [*baseline.values,
+                                                         *[p.neutral for p in params]],
+                    base=baseline, base_jacobian=base_jacobian, max_evaluations=0)
+        j = probe.jacobian
+        step, *_ = np.linalg.lstsq(j, -r_base, rcond=None)
+        linear = float(np.sum(r_base ** 2) - np.sum((r_base + j @ step) ** 2))
+        probes.append((linear, name, j))
+    probes.sort(key=lambda item: -item[0])
+    timings["probe"] = time.perf_counter() - t_start
+    candidates: list[RunCandidate] = []
+    base_bic = _bic(data, baseline)
+    base_held = _held_out_raw(data, held, baseline, start_model)
+    first_pass = []
+    for linear, name, j in probes:
+        settings.say(f"fitting {name}")
+        params = effect_params(name)
+        first_pass.append((name, linear, fit(data, start_model, [*soil, *params],
+                                             [*baseline.values, *[p.neutral for p in params]],
+                                             base=baseline, base_jacobian=j)))
+    # The chord fits are crude: the most promising get fresh Jacobians until they settle.
+    first_pass.sort(key=lambda item: item[2].chi2)
+    for k, (name, linear, result) in enumerate(first_pass):
+        for _ in range(REFINEMENTS if k < REFINED else 0):
+            if base_bic - _bic(data, result) < settings.accept_delta_bic:
+                break
+            refresh_jacobian(data, start_model, result)
+            again = fit(data, start_model, result.params, result.values, base=result,
+                        base_jacobian=result.jacobian)
+            again.evaluations += result.evaluations
+            converged = result.chi2 - again.chi2 < 1e-3 * result.chi2
+            result = again
+            if converged:
+                break
+        candidates.append(_judge(data, held, start_model, baseline, base_held, base_bic, excess,
+                                 base_p, name, linear, result, len(soil), settings))
+    timings["name"] = time.perf_counter() - t_start
+
+    # 5. Verdict.
+    passing = sorted((c for c in candidates if c.accepted), key=lambda c: -c.delta_bic)
+    ambiguous = None
+    if len(passing) >= 2 and passing[0].delta_bic - passing[1].delta_bic < settings.ambiguity_delta_bic:
+        verdict, accepted, final = "ambiguous", [], baseline
+        ambiguous = [c.name for c in passing[:2]]
+    elif passing:
+        verdict, accepted, final = "named", passing[:1], passing[0].fit
+    elif misfit:
+        verdict, accepted, final = "unexplained", [], baseline
+    else:
+        verdict, accepted, final = "none", [], baseline
+    unexplained = None
+    if verdict == "unexplained":
+        best = max(candidates, key=lambda c: c.explained, default=None)
+        unexplained = {"lack_of_fit_p": base_p,
+                       "strongest": None if best is None else best.name,
+                       "explained_fraction": None if best is None else best.explained,
+                       "text": "misfit beyond the noise that no rover effect of the library "
+                               "explains" + (f" (strongest: {best.name}, "
+                                             f"{100 * best.explained:.0f} % of the excess)"
+                                             if best is not None else "")}
+    held_predictions = {}
+    if held is not None:
+        held_predictions = {"baseline": predict(held, start_model, baseline.params, baseline.values),
+                            "final": predict(held, start_model, final.params, final.values)}
+    timings["total"] = time.perf_counter() - t_start
+    return RunResult(verdict, data, held, start_model, baseline, final, candidates, accepted,
+                     noise, detection, ambiguous, unexplained, settings, timings, messages,
+                     held_predictions)
+
+
+def _judge(data, held, start_model, baseline, base_held, base_bic, excess, base_p, name,
+           linear, result, n_soil, settings) -> RunCandidate:
+    """The acceptance rules for one fitted candidate (module docstring, step 4)."""
+    params = effect_params(name)
+    delta_bic = base_bic - _bic(data, result)
+    p_value, _ = _lack_of_fit(data, result)
+    explained = (baseline.chi2 - result.chi2) / excess if excess > 0 else 0.0
+    values = result.values[n_soil:]
+    reasons: list[str] = []
+    ci = [(math.nan, math.nan)] * len(params)
+    if delta_bic < settings.accept_delta_bic:
+        reasons.append(f"ΔBIC {delta_bic:.1f} < {settings.accept_delta_bic:g}")
+    else:
+        if result.jacobian is None or result.jacobian.shape[1] != len(result.params):
+            refresh_jacobian(data, start_model, result)
+        se = result.standard_errors()[n_soil:]
+        ci = [(v - 1.96 * s, v + 1.96 * s) for v, s in zip(values, se, strict=True)]
+        if not any(not lo <= p.neutral <= hi for p, (lo, hi) in zip(params, ci, strict=True)):
+            reasons.append("its 95 % interval includes the neutral value")
+        for p, v in zip(params, values, strict=True):
+            width = p.upper - p.lower
+            if v != p.neutral and (v - p.lower < 1e-3 * width or p.upper - v < 1e-3 * width):
+                reasons.append(f"{p.name} pressed against its range [{p.lower:g}, {p.upper:g}]")
+        if explained < settings.min_explained_fraction and p_value < settings.detection_alpha:
+            reasons.append(f"explains {100 * explained:.0f} % of the excess misfit and "
+                           f"leaves misfit the test detects")
+    gain = _gain(held or data, base_held, _held_out_raw(data, held, result, start_model))
+    if not reasons and not gain["passes"]:
+        reasons.append("the held-out error does not fall beyond its spread")
+    return RunCandidate(name, result, delta_bic, explained, p_value, values, ci, gain, reasons,
+                        linear)
+
+
+def detect(data: RunData, result: RunFit, p_value: float, dof: float) -> dict:
+    """Lack of fit, autocorrelation and cross-correlation per channel, localisation."""
+    per_channel, offset = {}, 0
+    segment_chi2: dict[str, list[float]] = {}  # label → [χ², samples] (per channel)
+    score_by_log = []
+    for replay in data.replays:
+        n = replay.log.time_s.size
+        period = float(np.median(np.diff(replay.log.time_s)))
+        u = replay.log.duty.mean(axis=1)
+        x = np.concatenate(([0.0], np.cumsum(0.5 * (result.predicted[len(score_by_log)]
+                            ["external_velocity_m_s"][1:] + result.predicted[len(score_by_log)]
+                            ["external_velocity_m_s"][:-1]) * np.diff(replay.log.time_s))))
+        labels = D.segments(replay.terrain, x)
+        score = np.zeros(n)
+        channels = max(1, len(data.channels()))
+        for c in data.channels():
+            r = result.raw[c][offset:offset + n]
+            z2 = np.where(np.isfinite(r), (r / data.sigma[c]) ** 2, 0.0)
+            score += z2
+            entry = per_channel.setdefault(c, {"chi2_per_sample": 0.0, "n": 0})
+            entry["chi2_per_sample"] += float(z2.sum())
+            entry["n"] += int(np.isfinite(r).sum())
+            entry.setdefault("autocorrelation", D.autocorrelation(r, period))
+            entry.setdefault("cross_correlation", D.cross_correlation(r, u, period))
+            for label in ("flat", "slope", "hump"):
+                sel = (labels == label) & np.isfinite(r)
+                if sel.any():
+                    total = segment_chi2.setdefault(label, [0.0, 0.0])
+                    total[0] += float(z2[sel].sum()) / channels
+                    total[1] += float(sel.sum()) / channels
+        score_by_log.append((replay.log.time_s, score / channels))
+        offset += n
+    for entry in per_channel.values():
+        entry["chi2_per_sample"] /= max(1, entry["n"])
+    segments = {label: {"chi2_per_sample": chi2 / max(1.0, count), "samples": int(count)}
+                for label, (chi2, count) in segment_chi2.items()}
+    windows = [D.worst_window(t, s) for t, s in score_by_log]
+    flagged = sorted(per_channel, key=lambda c: -per_channel[c]["chi2_per_sample"])
+    return {"lack_of_fit": {"chi2": result.chi2, "dof": dof, "p_value": p_value},
+            "channels": per_channel, "segments": segments, "windows_s": windows,
+            "flagged": [c for c in flagged if per_channel[c]["chi2_per_sample"] > 2.0]}
+
+
+__all__ = ["HOLDOUT_FRACTION", "RUN_SOIL_PARAMETERS", "RunCandidate", "RunResult",
+           "run_log_discrepancy"]

@@ -1,0 +1,97 @@
+"""The discrepancy workflow on whole run logs, recorded through the real harness: the
+boards and their plant in one process (with a hidden rover effect from the scenario's
+[effects], or a fault outside the library), the station with its slip controller in the
+loop, over a pty in lockstep; then `rover-hil discrepancy LOG --kind run` as a user runs it."""
+
+from __future__ import annotations
+
+import json
+
+import pytest
+
+from rover_hil.host.control import make_controller
+from rover_hil.plant.build import model_rover_effects
+from rover_hil.scenarios import ScenarioError, load_scenario, scenario_from_toml
+from rover_hil.scenarios.run import run_scenario
+from tests.harness import one_sentence_error, run_cli
+
+SCENARIO = """
+name = "{name}"
+duration_s = 8.0
+[terrain]
+kind = "slope"
+angle_deg = 4.3
+start_x_m = 1.1
+[slip]
+target_slip = 0.3
+target_duty = 0.9
+gain = 3.0
+{extra}
+"""
+HIDDEN = {
+    "clean": "",
+    "friction": "[effects]\nmotor_friction = [0.15, 0.0]",
+    "torque_loss": '[[faults]]\nkind = "torque_loss"\nwheel = "fl"\nfraction = 0.4',
+}
+
+
+@pytest.fixture(scope="module")
+def logs(tmp_path_factory):
+    root = tmp_path_factory.mktemp("run-logs")
+    out = {}
+    for name, extra in HIDDEN.items():
+        path = root / f"{name}.toml"
+        path.write_text(SCENARIO.format(name=name, extra=extra))
+        scenario = load_scenario(str(path))
+        summary, _ = run_scenario(root / name, scenario, make_controller("slip", scenario.slip),
+                                  seed=11)
+        assert summary["stopped_by"] == "duration"
+        out[name] = root / name / "link.csv"
+    return out
+
+
+def _analyse(log, out_dir):
+    result = run_cli("discrepancy", str(log), "--kind", "run", "--terrain", "fig12", "--out",
+                     str(out_dir), "--quiet", "--json", "--no-plots", timeout_s=600)
+    assert result.returncode == 0, result.stderr
+    return json.loads(result.stdout)
+
+
+def test_a_clean_log_names_nothing(logs, tmp_path):
+    summary = _analyse(logs["clean"], tmp_path / "out")
+    assert summary["verdict"] == "none", summary["candidates"]
+    assert summary["effects"] == []
+
+
+def test_a_hidden_motor_friction_is_named_with_its_value_and_runs_in_the_plant(logs, tmp_path):
+    summary = _analyse(logs["friction"], tmp_path / "out")
+    assert summary["verdict"] == "named", summary["candidates"]
+    (effect,) = summary["effects"]
+    assert effect["name"] == "motor_friction"
+    low, high = effect["ci"]
+    assert 0.1 < effect["value"] < 0.2 and low < high
+    for channel, before in summary["baseline"]["holdout_rmse"].items():
+        assert summary["final"]["holdout_rmse"][channel] <= before * 1.05, channel
+    # model.json carries the effect, and the emulated rover runs it
+    assert dict(model_rover_effects(tmp_path / "out" / "model.json"))["motor_friction"][0] == \
+        pytest.approx(effect["value"])
+
+
+def test_a_fault_outside_the_library_is_not_named(logs, tmp_path):
+    summary = _analyse(logs["torque_loss"], tmp_path / "out")
+    assert summary["verdict"] in ("unexplained", "ambiguous"), summary["effects"]
+    assert summary["detection"]["lack_of_fit"]["p_value"] < 0.01
+
+
+def test_a_bad_effect_is_one_sentence():
+    one_sentence_error(run_cli("emulate", "--pty", "--effect", "motor_frictio=0.2"),
+                       "motor_frictio", "did you mean motor_friction", usage=True)
+    with pytest.raises(ScenarioError, match="coulomb_Nm = 3"):
+        scenario_from_toml("[effects]\nmotor_friction = 3.0\n", "x.toml")
+
+
+def test_a_log_that_is_not_a_run_log_is_one_sentence(tmp_path):
+    path = tmp_path / "points.csv"
+    path.write_text("slip,load_N,drawbar_pull_N\n0.1,20,3\n")
+    one_sentence_error(run_cli("discrepancy", str(path), "--kind", "run", "--terrain", "flat",
+                               "--out", str(tmp_path / "o")), "not a run log")
