@@ -51,7 +51,7 @@ ALLOWED = {
     "plant": {"plant.channel", "wheel", "units", "outputs"},
     "firmware_sim": {"protocol", "link", "plant.channel", "fault_catalog", "units", "outputs"},
     "host": {"protocol", "link", "wheel", "units", "outputs"},
-    "discrepancy": {"wheel", "units", "outputs"},
+    "discrepancy": {"plant", "plant.channel", "firmware_sim", "protocol", "wheel", "units", "outputs"},
     "reports": {"plant", "plant.channel", "wheel", "units", "outputs"},
     "scenarios": {"host", "plant", "plant.channel", "link", "wheel", "protocol", "reports",
                   "fault_catalog", "units", "outputs"},
