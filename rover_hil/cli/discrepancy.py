@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 import math
+import os
 from dataclasses import fields, replace
 from pathlib import Path
 
@@ -174,11 +175,15 @@ def _starting_model(ctx, params_name: str | None, flags: dict, radius, width) ->
 @click.option("--json", "as_json", is_flag=True,
               help="Print summary.json to stdout (progress stays on stderr).")
 @click.option("--quiet", is_flag=True, help="No progress messages.")
+@click.option("--workers", type=click.IntRange(1, 64), default=None,
+              help="--kind run: fit the candidate effects in this many processes at once "
+                   "(default: the CPUs this process may use, at most 7; the result is the "
+                   "same).")
 @click.pass_context
 def discrepancy(ctx, data, kind, terrains, holdout_logs, columns, where, holdout, params_name,
                 soil_mode, calibrate_names,
                 bounds, rig_file, effect_names, noise, wheel_radius, wheel_width, starts, out_dir,
-                force, no_plots, as_json, quiet, **flags):
+                force, no_plots, as_json, quiet, workers, **flags):
     """Find where the wheel model and the measurements in DATA disagree, name the missing
     effect, add it, and show the gap shrink.
 
@@ -212,11 +217,15 @@ def discrepancy(ctx, data, kind, terrains, holdout_logs, columns, where, holdout
         if given:
             raise click.UsageError(f"--{given[0].replace('_', '-').removesuffix('-file')} is for "
                                    f"single-wheel data, not --kind run")
+        if workers is None:
+            workers = min(7, len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity")
+                          else os.cpu_count() or 1)
         analyse_runs(data, terrains, holdout_logs, params_name, _split_list(effect_names, ""),
-                     _parse_run_noise(noise), out_dir, force, not no_plots, as_json, quiet)
+                     _parse_run_noise(noise), out_dir, force, not no_plots, as_json, quiet,
+                     workers)
         return
-    if terrains or holdout_logs:
-        raise click.UsageError("--terrain and --holdout-log are for --kind run")
+    if terrains or holdout_logs or workers is not None:
+        raise click.UsageError("--terrain, --holdout-log and --workers are for --kind run")
     if len(data) != 1:
         raise click.UsageError(f"--kind wheel takes one DATA file, not {len(data)}")
     data = data[0]

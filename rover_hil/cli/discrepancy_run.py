@@ -42,7 +42,7 @@ def _terrains(terrains: tuple[str, ...], count: int) -> list[dict]:
 
 def analyse_runs(logs: tuple[Path, ...], terrains: tuple[str, ...], holdout_logs: tuple[Path, ...],
                  params_name: str | None, library, noise: dict, out_dir: Path, force: bool,
-                 plots: bool, as_json: bool, quiet: bool) -> None:
+                 plots: bool, as_json: bool, quiet: bool, workers: int = 1) -> None:
     for name in library or ():
         if name not in ROVER_EFFECTS:
             raise click.BadParameter(f"unknown rover effect '{name}'; known: "
@@ -56,7 +56,8 @@ def analyse_runs(logs: tuple[Path, ...], terrains: tuple[str, ...], holdout_logs
                 for path, spec in zip(holdout_logs, specs[len(logs):], strict=True)]
         settings = Settings(library=library, noise=noise,
                             progress=None if quiet else (lambda m: click.echo(m, err=True)))
-        result = run_log_discrepancy(replays, start.physical(), held or None, settings)
+        result = run_log_discrepancy(replays, start.physical(), held or None, settings,
+                                     workers=workers)
         extra = {"command": {"logs": [str(p) for p in logs], "terrain": list(terrains),
                              "holdout_logs": [str(p) for p in holdout_logs],
                              "params": params_name or "paper-dry-sand"}}

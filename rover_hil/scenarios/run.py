@@ -14,6 +14,7 @@ scenario and adds the ground truth's metrics to the station's summary. Errors ar
 from __future__ import annotations
 
 import contextlib
+import json
 import os
 import signal
 import subprocess
@@ -123,4 +124,36 @@ def run_scenario(out_dir: Path, scenario, controller, *, seed: int, pace: bool =
     return summary, truth
 
 
-__all__ = ["RunError", "process_gone", "run_scenario", "start_emulator", "stop_emulator"]
+def with_hidden(scenario, out_dir: Path, *, rover_effects=(), faults=(), duration_s=None):
+    """``scenario`` with rover effects (``(name, values)``) and faults (fault specs as
+    `rover_hil.fault_catalog` tables) added, as a TOML file in ``out_dir`` that the
+    emulator reads: how a log with an effect the host does not know of is recorded through
+    the real harness. Returns the new scenario."""
+    from rover_hil.scenarios import load_scenario
+
+    def toml_value(value):
+        if isinstance(value, str):
+            return json.dumps(value)
+        if isinstance(value, (list, tuple)):
+            return "[" + ", ".join(toml_value(v) for v in value) + "]"
+        return repr(float(value)) if isinstance(value, float) else str(value)
+
+    lines = [f"name = {toml_value(scenario.name + '-hidden')}",
+             f"duration_s = {toml_value(float(duration_s or scenario.duration_s))}",
+             "[terrain]", *(f"{k} = {toml_value(v)}" for k, v in scenario.terrain.items()),
+             "[speed]", *(f"{k} = {toml_value(v)}" for k, v in scenario.speed.items()),
+             "[slip]", *(f"{k} = {toml_value(v)}" for k, v in scenario.slip.items())]
+    effects = dict(scenario.rover_effects)
+    effects.update(dict(rover_effects))
+    if effects:
+        lines += ["[effects]", *(f"{k} = {toml_value(list(v))}" for k, v in effects.items())]
+    for table in faults:
+        lines += ["[[faults]]", *(f"{k} = {toml_value(v)}" for k, v in table.items())]
+    out_dir.mkdir(parents=True, exist_ok=True)
+    path = out_dir / "scenario.toml"
+    path.write_text("\n".join(lines) + "\n")
+    return load_scenario(str(path))
+
+
+__all__ = ["RunError", "process_gone", "run_scenario", "start_emulator", "stop_emulator",
+           "with_hidden"]

@@ -10,6 +10,7 @@ import pytest
 from click.testing import CliRunner
 
 from rover_hil.cli import main
+from rover_hil.plant.effects import LIBRARY as ROVER_EFFECTS
 from rover_hil.wheel.effects import LIBRARY, get_effect
 from rover_hil.wheel.errors import EffectError
 from rover_hil.wheel.evaluate import evaluate_arrays
@@ -136,12 +137,15 @@ def test_unknown_effect_is_a_clear_error():
         WheelModel().with_effect("grouser", float("nan"))
 
 
-def test_effects_command_lists_the_library():
+def test_effects_command_lists_both_libraries():
     runner = CliRunner()
     result = runner.invoke(main, ["effects", "--json"])
     assert result.exit_code == 0, result.output
     rows = json.loads(result.stdout)
-    assert [r["name"] for r in rows] == list(LIBRARY)
+    assert [r["name"] for r in rows] == [*LIBRARY, *ROVER_EFFECTS]
+    assert {r["name"] for r in rows if r["acts_on"] == "rover"} == {
+        "motor_friction", "pwm_deadband", "wheel_radius_error", "velocity_sensor_lag",
+        "imu_bias", "unmodelled_slope", "sinkage_lag"}
     for row in rows:
         assert {"name", "parameter", "unit", "default", "range", "channels", "description",
                 "source"} <= set(row)

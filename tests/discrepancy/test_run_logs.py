@@ -9,29 +9,36 @@ import json
 
 import pytest
 
+from rover_hil.discrepancy.runs.log import read_run_log
+from rover_hil.discrepancy.runs.replay import Replay
+from rover_hil.discrepancy.runs.workflow import run_log_discrepancy
 from rover_hil.host.control import make_controller
 from rover_hil.plant.build import model_rover_effects
 from rover_hil.scenarios import ScenarioError, load_scenario, scenario_from_toml
-from rover_hil.scenarios.run import run_scenario
+from rover_hil.scenarios.run import run_scenario, start_emulator, stop_emulator
+from rover_hil.wheel.model import WheelModel
 from tests.harness import one_sentence_error, run_cli
 
 SCENARIO = """
 name = "{name}"
 duration_s = 8.0
 [terrain]
-kind = "slope"
-angle_deg = 4.3
-start_x_m = 1.1
+{terrain}
 [slip]
 target_slip = 0.3
 target_duty = 0.9
 gain = 3.0
 {extra}
 """
-HIDDEN = {
-    "clean": "",
-    "friction": "[effects]\nmotor_friction = [0.15, 0.0]",
-    "torque_loss": '[[faults]]\nkind = "torque_loss"\nwheel = "fl"\nfraction = 0.4',
+FIG12 = 'kind = "slope"\nangle_deg = 4.3\nstart_x_m = 1.1'
+HUMP = 'kind = "hump"\nheight_m = 0.05\nlength_m = 1.0\ncenter_x_m = 1.0'
+FRICTION = "[effects]\nmotor_friction = [0.15, 0.0]"
+HIDDEN = {  # name: (terrain, what is hidden)
+    "clean": (FIG12, ""),
+    "friction": (FIG12, FRICTION),
+    "friction_hump": (HUMP, FRICTION),
+    "friction_flat": ('kind = "flat"', FRICTION),
+    "torque_loss": (FIG12, '[[faults]]\nkind = "torque_loss"\nwheel = "fl"\nfraction = 0.4'),
 }
 
 
@@ -39,28 +46,35 @@ HIDDEN = {
 def logs(tmp_path_factory):
     root = tmp_path_factory.mktemp("run-logs")
     out = {}
-    for name, extra in HIDDEN.items():
+    for name, (terrain, extra) in HIDDEN.items():
         path = root / f"{name}.toml"
-        path.write_text(SCENARIO.format(name=name, extra=extra))
+        path.write_text(SCENARIO.format(name=name, terrain=terrain, extra=extra))
         scenario = load_scenario(str(path))
         summary, _ = run_scenario(root / name, scenario, make_controller("slip", scenario.slip),
                                   seed=11)
         assert summary["stopped_by"] == "duration"
         out[name] = root / name / "link.csv"
+    out["hump.toml"] = root / "friction_hump.toml"
     return out
 
 
-def _analyse(log, out_dir):
+def _analyse(log, out_dir, *more):
     result = run_cli("discrepancy", str(log), "--kind", "run", "--terrain", "fig12", "--out",
-                     str(out_dir), "--quiet", "--json", "--no-plots", timeout_s=600)
+                     str(out_dir), "--quiet", "--json", "--no-plots", "--workers", "1", *more,
+                     timeout_s=600)
     assert result.returncode == 0, result.stderr
     return json.loads(result.stdout)
 
 
-def test_a_clean_log_names_nothing(logs, tmp_path):
+def test_a_clean_log_names_nothing_with_one_worker_or_two(logs, tmp_path):
     summary = _analyse(logs["clean"], tmp_path / "out")
     assert summary["verdict"] == "none", summary["candidates"]
     assert summary["effects"] == []
+    replay = Replay(read_run_log(logs["clean"]), load_scenario("fig12").terrain)
+    two = run_log_discrepancy([replay], WheelModel(), workers=2)
+    assert two.verdict == "none"
+    assert {c.name: c.values for c in two.candidates} == {
+        c["name"]: c["values"] for c in summary["candidates"]}
 
 
 def test_a_hidden_motor_friction_is_named_with_its_value_and_runs_in_the_plant(logs, tmp_path):
@@ -73,8 +87,34 @@ def test_a_hidden_motor_friction_is_named_with_its_value_and_runs_in_the_plant(l
     for channel, before in summary["baseline"]["holdout_rmse"].items():
         assert summary["final"]["holdout_rmse"][channel] <= before * 1.05, channel
     # model.json carries the effect, and the emulated rover runs it
-    assert dict(model_rover_effects(tmp_path / "out" / "model.json"))["motor_friction"][0] == \
-        pytest.approx(effect["value"])
+    model = tmp_path / "out" / "model.json"
+    assert dict(model_rover_effects(model))["motor_friction"][0] == pytest.approx(effect["value"])
+    process, info = start_emulator(tmp_path, terrain="fig12", seed=1,
+                                   extra=("--model", str(model)))
+    try:
+        assert dict((name, values) for name, values in info["rover_effects"]) == {
+            "motor_friction": pytest.approx(effect["values"])}
+    finally:
+        assert stop_emulator(process, info) == []
+
+
+def test_two_logs_fitted_jointly_and_the_gap_shrinks_on_a_held_out_log_of_another_scenario(
+        logs, tmp_path):
+    result = run_cli("discrepancy", str(logs["friction"]), str(logs["friction_hump"]),
+                     "--kind", "run", "--terrain", "fig12", "--terrain", str(logs["hump.toml"]),
+                     "--terrain", "flat", "--holdout-log", str(logs["friction_flat"]),
+                     "--out", str(tmp_path / "out"), "--quiet", "--json", "--workers", "1",
+                     timeout_s=600)
+    assert result.returncode == 0, result.stderr
+    summary = json.loads(result.stdout)
+    assert [e["name"] for e in summary["effects"]] == ["motor_friction"], summary["candidates"]
+    assert [log["terrain"]["kind"] for log in summary["data"]["logs"]] == ["slope", "hump"]
+    assert summary["holdout"]["kind"] == "logs" and summary["holdout"]["gain"]["passes"]
+    before, after = summary["baseline"]["holdout_rmse"], summary["final"]["holdout_rmse"]
+    assert after["external_velocity_m_s"] < 0.5 * before["external_velocity_m_s"]
+    assert after["current_fl_a"] < 0.5 * before["current_fl_a"]
+    for name in ("report.md", "run-1.png", "run-2.png", "model.json"):
+        assert (tmp_path / "out" / name).is_file()
 
 
 def test_a_fault_outside_the_library_is_not_named(logs, tmp_path):

@@ -8,14 +8,14 @@ units users read, moduli in log space) and rover-effect parameters
 correction, from the baseline's residuals): autocorrelated residuals carry fewer
 independent values than samples, and the information criterion counts only those.
 
-The accelerometer's power-up bias is a nuisance offset fitted in closed form per log,
-bounded by three times the boards' documented bias (``SensorConfig.accel_bias_m_s2``):
-an offset beyond that is not the sensor's power-up bias but an effect (``imu_bias``).
+The accelerometer's power-up bias is a nuisance offset per axis, fitted in closed form
+per log, bounded by three times the boards' documented bias
+(``SensorConfig.accel_bias_m_s2``): an offset beyond that is not the sensor's power-up
+bias but an effect (``imu_bias`` on the forward axis).
 
-Each replay costs a whole run of the plant, so a fit works with few of them: scipy's
-trust-region least squares with the Jacobian computed once by finite differences at the
-start (a chord method: every iteration costs one replay), a few iterations, and the
-Jacobian recomputed at the optimum only where an interval is needed.
+Each replay costs a whole run of the plant, so a fit works with few of them: DFO-LS's
+derivative-free least squares (one replay per iteration once it has n + 1 points), and a
+finite-difference Jacobian at the optimum only where an interval is needed.
 """
 
 from __future__ import annotations
@@ -24,7 +24,6 @@ import math
 from dataclasses import dataclass, field
 
 import numpy as np
-from scipy.optimize import least_squares
 
 from firmware_sim.config import SensorConfig
 from protocol import MESSAGES
@@ -36,14 +35,16 @@ from .log import CHANNELS
 from .replay import Replay
 
 ACCEL_OFFSET_BOUND_M_S2 = 3.0 * SensorConfig.accel_bias_m_s2
+OFFSET_CHANNELS = ("accel_x_m_s2", "accel_y_m_s2", "accel_z_m_s2")
 _RESOLUTION = {f.name: float(f.scale) / math.sqrt(12.0) if f.scale else 0.0
                for f in MESSAGES["TELEMETRY"].fields}
-# Finite-difference steps, as a share of a parameter's (internal) range: small for the soil,
-# whose effect is smooth; larger for an effect probed from its neutral value, where some
-# (a deadband, Coulomb friction) start with a kink.
-SOIL_PROBE_FRACTION = 0.005
-EFFECT_PROBE_FRACTION = 0.05
-MAX_EVALUATIONS = 6
+# DFO-LS's trust region, as a share of each parameter's (internal) range: its first
+# steps, and where it stops. The Jacobian for intervals is by finite differences of
+# FD_STEP of the range.
+INITIAL_STEP = 0.02
+FINAL_STEP = 1e-4
+FD_STEP = 1e-3
+EXTRA_EVALUATIONS = 12
 
 
 @dataclass(frozen=True)
@@ -122,7 +123,7 @@ def residuals(data: RunData, predicted: list[dict], masks=None) -> dict[str, np.
                                           strict=True):
         for c in CHANNELS:
             r = pred[c] - replay.log.measured[c]
-            if c == "accel_x_m_s2":  # the offset from the fitted samples only
+            if c in OFFSET_CHANNELS:  # the offset from the fitted samples only
                 finite = np.isfinite(r) & fitted
                 if finite.any():
                     r = r - float(np.clip(np.mean(r[finite]), -ACCEL_OFFSET_BOUND_M_S2,
@@ -174,22 +175,21 @@ class RunFit:
                 for p, v, s in zip(self.params, self.values, se_internal, strict=True)]
 
 
-def _probe(p: Param, u: float) -> float:
-    lo, hi = p.to_internal(p.lower), p.to_internal(p.upper)
-    step = (SOIL_PROBE_FRACTION if p.effect is None else EFFECT_PROBE_FRACTION) * (hi - lo)
-    return step if u + step <= hi else -step
-
-
 def fit(data: RunData, model: WheelModel, params: list[Param], start: list[float],
-        base: RunFit | None = None, base_jacobian: np.ndarray | None = None,
-        max_evaluations: int = MAX_EVALUATIONS) -> RunFit:
-    """Least squares over ``params`` from ``start``. ``base`` (the fit at ``start``) and
-    ``base_jacobian`` (columns for the leading parameters, at ``start``) save replays."""
+        base: RunFit | None = None, extra_evaluations: int = EXTRA_EVALUATIONS) -> RunFit:
+    """Least squares over ``params`` from ``start`` with DFO-LS (Cartis, Fiala, Marteau &
+    Roberts 2019, ACM Trans. Math. Softw. 45:32): a derivative-free trust-region method
+    for expensive least squares that builds a linear model of the residuals from
+    n + 1 evaluations and then needs one replay per iteration, at most
+    ``extra_evaluations`` of them. ``base`` is the fit already evaluated at ``start``."""
+    import dfols
+
     evaluations = 0
     cache: dict[tuple, tuple] = {}
 
     def evaluate(u):
         nonlocal evaluations
+        u = np.clip(u, lower, upper)
         key = tuple(np.round(u, 12))
         if key not in cache:
             values = [p.from_internal(x) for p, x in zip(params, u, strict=True)]
@@ -199,35 +199,25 @@ def fit(data: RunData, model: WheelModel, params: list[Param], start: list[float
             cache[key] = (weighted(data, raw), raw, predicted)
         return cache[key]
 
-    u0 = np.array([p.to_internal(v) for p, v in zip(params, start, strict=True)])
-    if base is not None:
-        cache[tuple(np.round(u0, 12))] = (weighted(data, base.raw), base.raw, base.predicted)
-    r0 = evaluate(u0)[0]
-    known = 0 if base_jacobian is None else base_jacobian.shape[1]
-    columns = [] if base_jacobian is None else [base_jacobian[:, k] for k in range(known)]
-    for k in range(known, len(params)):
-        u = u0.copy()
-        h = _probe(params[k], u0[k])
-        u[k] += h
-        columns.append((evaluate(u)[0] - r0) / h)
-    jacobian = np.column_stack(columns) if columns else np.zeros((r0.size, 0))
     lower = np.array([p.to_internal(p.lower) for p in params])
     upper = np.array([p.to_internal(p.upper) for p in params])
-    if params and max_evaluations > 0:
-        solution = least_squares(lambda u: evaluate(np.clip(u, lower, upper))[0], u0,
-                                 jac=lambda u: jacobian, bounds=(lower, upper),
-                                 max_nfev=max_evaluations, x_scale="jac")
+    u0 = np.clip([p.to_internal(v) for p, v in zip(params, start, strict=True)], lower, upper)
+    if base is not None:
+        cache[tuple(np.round(u0, 12))] = (weighted(data, base.raw), base.raw, base.predicted)
+    best = u0
+    if params and extra_evaluations > 0:
+        solution = dfols.solve(lambda u: evaluate(u)[0], u0, bounds=(lower, upper),
+                               maxfun=len(params) + 1 + extra_evaluations,
+                               rhobeg=INITIAL_STEP, rhoend=FINAL_STEP,
+                               scaling_within_bounds=True, do_logging=False)
         best = np.clip(solution.x, lower, upper)
-        # the best point evaluated (the chord steps are not always downhill)
-        candidates = [(float(np.sum(v[0] ** 2)), k) for k, v in cache.items()]
-        best_chi2, best_key = min(candidates)
-        if float(np.sum(evaluate(best)[0] ** 2)) > best_chi2:
+        # the best point evaluated, whatever the solver reports
+        best_key = min(cache, key=lambda k: float(np.sum(cache[k][0] ** 2)))
+        if float(np.sum(cache[best_key][0] ** 2)) < float(np.sum(evaluate(best)[0] ** 2)):
             best = np.array(best_key)
-    else:
-        best = u0
     r, raw, predicted = evaluate(best)
     values = [p.from_internal(x) for p, x in zip(params, best, strict=True)]
-    return RunFit(params, values, float(np.sum(r ** 2)), raw, predicted, jacobian, evaluations)
+    return RunFit(params, values, float(np.sum(r ** 2)), raw, predicted, None, evaluations)
 
 
 def refresh_jacobian(data: RunData, model: WheelModel, result: RunFit) -> RunFit:
@@ -238,7 +228,8 @@ def refresh_jacobian(data: RunData, model: WheelModel, result: RunFit) -> RunFit
     columns = []
     for k, p in enumerate(params):
         u = u0.copy()
-        h = 0.2 * _probe(p, u0[k])
+        lo, hi = p.to_internal(p.lower), p.to_internal(p.upper)
+        h = FD_STEP * (hi - lo) * (1.0 if u0[k] + FD_STEP * (hi - lo) <= hi else -1.0)
         u[k] += h
         values = [q.from_internal(x) for q, x in zip(params, u, strict=True)]
         r = weighted(data, residuals(data, predict(data, model, params, values)))

@@ -18,7 +18,7 @@ from pathlib import Path
 
 import numpy as np
 
-from protocol import CURRENT_FIELDS, OMEGA_FIELDS
+from protocol import CURRENT_FIELDS, OMEGA_FIELDS, ExternalVelocityFlags
 
 from ..errors import DiscrepancyError
 
@@ -31,16 +31,20 @@ CHANNELS: dict[str, str] = {
     **{name: "current_A" for name in CURRENT_FIELDS},
     "external_velocity_m_s": "velocity_m_s",
     "accel_x_m_s2": "accel_x_m_s2",
+    "accel_y_m_s2": "accel_y_m_s2",
+    "accel_z_m_s2": "accel_z_m_s2",
     "incline_pitch_rad": "pitch_rad",
 }
 MAX_ROWS = 5_000_000
+VELOCITY_VALID = int(ExternalVelocityFlags.VALID)
 
 
 @dataclass
 class RunLog:
     """``time_s`` (board time at each telemetry), ``duty``/``steer`` (n × 4, in force over
     the period ending there; the first row's are zero), ``measured`` (column → n values,
-    NaN where a reading is missing or invalid)."""
+    NaN where a reading is missing or invalid, or the log has no such column: a rover
+    without current sense, say)."""
 
     path: str
     time_s: np.ndarray
@@ -85,11 +89,14 @@ def read_run_log(path) -> RunLog:
     with handle:
         reader = csv.DictReader(handle)
         header = reader.fieldnames or []
-        missing = [c for c in ("direction", "msg_type", "time_s", *DUTY_COLUMNS, *CHANNELS)
+        missing = [c for c in ("direction", "msg_type", "time_s", *DUTY_COLUMNS)
                    if c not in header]
         if missing:
             raise DiscrepancyError(f"{path} is not a run log (drive --log or can-decode CSV): "
                                    f"no column {', '.join(missing[:4])}")
+        if not any(c in header for c in CHANNELS):
+            raise DiscrepancyError(f"{path} has no measured channel to compare "
+                                   f"({', '.join(CHANNELS)})")
         try:
             for number, row in enumerate(reader, start=2):
                 if number > MAX_ROWS:
@@ -116,11 +123,11 @@ def read_run_log(path) -> RunLog:
                     times.append(time_s)
                     duties.append(duty if times[:-1] else [0.0] * 4)
                     steers.append(steer if times[:-1] else [0.0] * 4)
-                    valid = row.get("external_velocity_flags", "")
+                    flags = _number(row, "external_velocity_flags", where)
+                    invalid = math.isfinite(flags) and not int(flags) & VELOCITY_VALID
                     for column in CHANNELS:
                         value = _number(row, column, where)
-                        if (column == "external_velocity_m_s" and valid not in ("", None)
-                                and not int(float(valid)) & 0x01):  # ExternalVelocityFlags.VALID
+                        if column == "external_velocity_m_s" and invalid:
                             value = math.nan
                         measured[column].append(value)
                 else:

@@ -97,7 +97,7 @@ def summary(result) -> dict:
         "rig_estimates": {},
         "localisation": result.detection["flagged"],
         "final_localisation": [],
-        "ambiguous": ({"between": result.ambiguous} if result.ambiguous else None),
+        "ambiguous": result.ambiguous,
         "unexplained": result.unexplained,
         "data": {"kind": "run", "source": ", ".join(log.path for log in logs),
                  "logs": [{"path": log.path, "duration_s": log.duration_s,
@@ -124,7 +124,11 @@ def headline(s: dict) -> str:
         return (f"named: {e['name']} {e['parameter']} = {_fmt(e['value'])} {e['unit']} "
                 f"(95% CI {_fmt(lo)} … {_fmt(hi)}, ΔBIC {_fmt(e['delta_bic'], 3)})")
     if s["verdict"] == "ambiguous":
-        return f"ambiguous between {' and '.join(s['ambiguous']['between'])}"
+        a = s["ambiguous"]
+        lo, hi = a["window_s"]
+        return (f"ambiguous between {' and '.join(a['between'])}: their predictions differ "
+                f"most in {a['channel']} at {lo:.1f}–{hi:.1f} s of {Path(a['log']).name}; a run "
+                f"that exercises that more would tell them apart")
     if s["verdict"] == "unexplained":
         return "unexplained: " + s["unexplained"]["text"]
     return "none: the replayed model fits the log within the measurement noise; nothing added"

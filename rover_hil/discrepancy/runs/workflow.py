@@ -9,9 +9,9 @@ and show the gap shrink, with the acceptance rules of the single-wheel workflow
 3. Detect: lack of fit (χ² against its degrees of freedom, on effective counts),
    residual autocorrelation and residual–input cross-correlation per channel, and
    localise per channel and terrain segment and in time.
-4. Name: each rover effect of the library is probed at the calibrated soil (one replay
-   per parameter; the χ² a linear step would remove is reported), then fitted with the
-   soil from there. One is accepted only if
+4. Name: each rover effect of the library is fitted with the soil from the calibration
+   (a few DFO-LS iterations each), and the best continue until they settle. One is
+   accepted only if
    ΔBIC ≥ ``accept_delta_bic``, its 95 % interval excludes its neutral value, it is not
    pressed against its range, it explains at least ``min_explained_fraction`` of the
    excess misfit (or leaves none the lack-of-fit test detects), and the error on the
@@ -25,11 +25,14 @@ from __future__ import annotations
 
 import math
 import time
-from dataclasses import dataclass, field
+from concurrent.futures import ProcessPoolExecutor
+from dataclasses import dataclass, field, replace
+from multiprocessing import get_context
 
 import numpy as np
 from scipy.stats import chi2 as chi2_distribution
 
+from rover_hil.link.lifeline import die_with_parent
 from rover_hil.plant.effects import LIBRARY as ROVER_EFFECTS
 from rover_hil.wheel.model import WheelModel
 
@@ -53,7 +56,7 @@ from .replay import Replay
 RUN_SOIL_PARAMETERS = ("friction_angle_deg", "shear_deformation_m")
 HOLDOUT_FRACTION = 1.0 / 3.0
 MIN_HELD_OUT = 20  # held-out samples a gain is judged on
-REFINEMENTS = 3  # fresh Jacobians for a candidate that passes ΔBIC (the chord is crude)
+FIRST_PASS = 6  # DFO-LS iterations for every candidate, before the best are refined
 REFINED = 2  # how many of the best first-pass candidates are refined
 
 
@@ -68,7 +71,6 @@ class RunCandidate:
     ci: list[tuple[float, float]]
     holdout_gain: dict
     reasons: list[str] = field(default_factory=list)
-    linear_delta_chi2: float = 0.0
 
     @property
     def accepted(self) -> bool:
@@ -80,7 +82,7 @@ class RunCandidate:
                 "units": [p.unit for p in effect.parameters], "values": self.values,
                 "ci": [list(c) for c in self.ci], "delta_bic": self.delta_bic,
                 "explained_fraction": self.explained, "lack_of_fit_p": self.lack_of_fit_p,
-                "holdout_gain": self.holdout_gain, "linear_delta_chi2": self.linear_delta_chi2,
+                "holdout_gain": self.holdout_gain,
                 "accepted": self.accepted, "reasons": self.reasons}
 
 
@@ -96,7 +98,7 @@ class RunResult:
     accepted: list[RunCandidate]
     noise: dict[str, dict]
     detection: dict
-    ambiguous: list[str] | None
+    ambiguous: dict | None  # between, and where their predictions differ most
     unexplained: dict | None
     settings: Settings
     timings: dict
@@ -114,7 +116,7 @@ def _bic(data: RunData, result: RunFit) -> float:
     return result.chi2 + len(result.params) * math.log(max(2.0, effective_count(data, result.raw)))
 
 
-def _gain(data: RunData, base_raw: dict, final_raw: dict) -> dict:
+def _gain(data: RunData, base_raw: dict, final_raw: dict, se_factor: float) -> dict:
     """Paired held-out gain, baseline χ² − final χ² per sample summed over the channels,
     with the standard error of its mean over the effective number of samples (the noise's
     correlation, as everywhere else in the workflow)."""
@@ -134,7 +136,7 @@ def _gain(data: RunData, base_raw: dict, final_raw: dict) -> dict:
     mean = float(per_sample.mean())
     se = float(per_sample.std(ddof=1) / math.sqrt(n_eff))
     return {"mean": mean, "se": se, "n": int(per_sample.size),
-            "passes": bool(mean > 0 and mean > 2.0 * se)}
+            "passes": bool(mean > 0 and mean > se_factor * se)}
 
 
 def _held_out_raw(data: RunData, held_out: RunData | None, fitted: RunFit,
@@ -150,8 +152,20 @@ def _held_out_raw(data: RunData, held_out: RunData | None, fitted: RunFit,
 
 def run_log_discrepancy(replays: list[Replay], start_model: WheelModel,
                         held_out: list[Replay] | None = None,
-                        settings: Settings | None = None) -> RunResult:
+                        settings: Settings | None = None, workers: int = 1) -> RunResult:
+    """The workflow on ``replays`` (logs on their terrains). ``workers`` > 1 fits the
+    candidates in that many processes at once (the result is the same)."""
     settings = settings or Settings()
+    if workers > 1:
+        # The workers die with the fork server, which dies with this process, however it
+        # ends: a killed analysis leaves no process behind.
+        with ProcessPoolExecutor(workers, mp_context=get_context("forkserver"),
+                                 initializer=die_with_parent()) as pool:
+            return _run(replays, start_model, held_out, settings, pool.map)
+    return _run(replays, start_model, held_out, settings, map)
+
+
+def _run(replays, start_model, held_out, settings, mapper) -> RunResult:
     timings: dict[str, float] = {}
     t_start = time.perf_counter()
     messages: list[str] = []
@@ -187,6 +201,7 @@ def run_log_discrepancy(replays: list[Replay], start_model: WheelModel,
     settings.say("calibrating the soil on the replayed logs")
     start_fit = RunFit(soil, start_values, float(np.sum(weighted(data, raw0) ** 2)), raw0, first)
     baseline = fit(data, start_model, soil, start_values, base=start_fit)
+    refresh_jacobian(data, start_model, baseline)
     timings["calibrate"] = time.perf_counter() - t_start
     base_p, base_dof = _lack_of_fit(data, baseline)
     misfit = base_p < settings.detection_alpha
@@ -196,48 +211,25 @@ def run_log_discrepancy(replays: list[Replay], start_model: WheelModel,
     detection = detect(data, baseline, base_p, base_dof)
     timings["detect"] = time.perf_counter() - t_start
 
-    # 4. Name: probe every effect, fit the most promising.
-    settings.say("probing the rover effects")
-    r_base = weighted(data, baseline.raw)
-    base_jacobian = baseline.jacobian
-    probes = []
-    for name in library:
-        params = effect_params(name)
-        probe = fit(data, start_model, [*soil, *params], [*baseline.values,
-                                                         *[p.neutral for p in params]],
-                    base=baseline, base_jacobian=base_jacobian, max_evaluations=0)
-        j = probe.jacobian
-        step, *_ = np.linalg.lstsq(j, -r_base, rcond=None)
-        linear = float(np.sum(r_base ** 2) - np.sum((r_base + j @ step) ** 2))
-        probes.append((linear, name, j))
-    probes.sort(key=lambda item: -item[0])
-    timings["probe"] = time.perf_counter() - t_start
-    candidates: list[RunCandidate] = []
+    # 4. Name: fit every effect with the soil; continue the most promising.
     base_bic = _bic(data, baseline)
     base_held = _held_out_raw(data, held, baseline, start_model)
-    first_pass = []
-    for linear, name, j in probes:
-        settings.say(f"fitting {name}")
-        params = effect_params(name)
-        first_pass.append((name, linear, fit(data, start_model, [*soil, *params],
-                                             [*baseline.values, *[p.neutral for p in params]],
-                                             base=baseline, base_jacobian=j)))
-    # The chord fits are crude: the most promising get fresh Jacobians until they settle.
-    first_pass.sort(key=lambda item: item[2].chi2)
-    for k, (name, linear, result) in enumerate(first_pass):
-        for _ in range(REFINEMENTS if k < REFINED else 0):
-            if base_bic - _bic(data, result) < settings.accept_delta_bic:
-                break
-            refresh_jacobian(data, start_model, result)
-            again = fit(data, start_model, result.params, result.values, base=result,
-                        base_jacobian=result.jacobian)
-            again.evaluations += result.evaluations
-            converged = result.chi2 - again.chi2 < 1e-3 * result.chi2
-            result = again
-            if converged:
-                break
-        candidates.append(_judge(data, held, start_model, baseline, base_held, base_bic, excess,
-                                 base_p, name, linear, result, len(soil), settings))
+    quiet = replace(settings, progress=None)  # what goes to the workers
+    settings.say(f"fitting {', '.join(library)}")
+    first_pass = list(mapper(_first_pass, [(data, start_model, soil, baseline, name)
+                                           for name in library]))
+    timings["probe"] = time.perf_counter() - t_start
+    first_pass.sort(key=lambda item: item[1].chi2)
+    promising = [k for k, (_, result) in enumerate(first_pass[:REFINED])
+                 if base_bic - _bic(data, result) >= settings.accept_delta_bic]
+    if promising:
+        settings.say(f"refining {', '.join(first_pass[k][0] for k in promising)}")
+    refined = list(mapper(_refine, [(data, start_model, first_pass[k][1]) for k in promising]))
+    for k, result in zip(promising, refined, strict=True):
+        first_pass[k] = (first_pass[k][0], result)
+    candidates = list(mapper(_judge, [(data, held, start_model, baseline, base_held, base_bic,
+                                       excess, base_p, name, result, len(soil), quiet)
+                                      for name, result in first_pass]))
     timings["name"] = time.perf_counter() - t_start
 
     # 5. Verdict.
@@ -245,7 +237,7 @@ def run_log_discrepancy(replays: list[Replay], start_model: WheelModel,
     ambiguous = None
     if len(passing) >= 2 and passing[0].delta_bic - passing[1].delta_bic < settings.ambiguity_delta_bic:
         verdict, accepted, final = "ambiguous", [], baseline
-        ambiguous = [c.name for c in passing[:2]]
+        ambiguous = _telling_apart(data, passing[0], passing[1])
     elif passing:
         verdict, accepted, final = "named", passing[:1], passing[0].fit
     elif misfit:
@@ -272,9 +264,42 @@ def run_log_discrepancy(replays: list[Replay], start_model: WheelModel,
                      held_predictions)
 
 
-def _judge(data, held, start_model, baseline, base_held, base_bic, excess, base_p, name,
-           linear, result, n_soil, settings) -> RunCandidate:
+def _telling_apart(data: RunData, a: RunCandidate, b: RunCandidate) -> dict:
+    """Where two candidates that explain the logs equally well predict differently: the
+    channel and time window with the largest noise-weighted difference, which a run that
+    exercises it more would measure."""
+    best = (0.0, None, 0, None)
+    for k in range(len(data.replays)):
+        for c in data.channels():
+            z2 = ((a.fit.predicted[k][c] - b.fit.predicted[k][c]) / data.sigma[c]) ** 2
+            if float(z2.sum()) > best[0]:
+                best = (float(z2.sum()), c, k, z2)
+    total, channel, k, z2 = best
+    window = (D.worst_window(data.replays[k].log.time_s, z2) if channel is not None
+              else (math.nan, math.nan))
+    return {"between": [a.name, b.name], "channel": channel, "log": data.replays[k].log.path,
+            "window_s": list(window), "difference_chi2": total}
+
+
+def _first_pass(job) -> tuple[str, RunFit]:
+    data, start_model, soil, baseline, name = job
+    params = effect_params(name)
+    return name, fit(data, start_model, [*soil, *params],
+                     [*baseline.values, *[p.neutral for p in params]], base=baseline,
+                     extra_evaluations=FIRST_PASS)
+
+
+def _refine(job) -> RunFit:
+    data, start_model, result = job
+    again = fit(data, start_model, result.params, result.values, base=result)
+    again.evaluations += result.evaluations
+    return again
+
+
+def _judge(job) -> RunCandidate:
     """The acceptance rules for one fitted candidate (module docstring, step 4)."""
+    (data, held, start_model, baseline, base_held, base_bic, excess, base_p, name, result,
+     n_soil, settings) = job
     params = effect_params(name)
     delta_bic = base_bic - _bic(data, result)
     p_value, _ = _lack_of_fit(data, result)
@@ -285,24 +310,27 @@ def _judge(data, held, start_model, baseline, base_held, base_bic, excess, base_
     if delta_bic < settings.accept_delta_bic:
         reasons.append(f"ΔBIC {delta_bic:.1f} < {settings.accept_delta_bic:g}")
     else:
-        if result.jacobian is None or result.jacobian.shape[1] != len(result.params):
-            refresh_jacobian(data, start_model, result)
+        refresh_jacobian(data, start_model, result)
         se = result.standard_errors()[n_soil:]
         ci = [(v - 1.96 * s, v + 1.96 * s) for v, s in zip(values, se, strict=True)]
         if not any(not lo <= p.neutral <= hi for p, (lo, hi) in zip(params, ci, strict=True)):
             reasons.append("its 95 % interval includes the neutral value")
         for p, v in zip(params, values, strict=True):
-            width = p.upper - p.lower
-            if v != p.neutral and (v - p.lower < 1e-3 * width or p.upper - v < 1e-3 * width):
+            # at a bound that is not where the parameter is absent (a secondary parameter
+            # at its neutral bound only says that part of the effect is not there)
+            near = 1e-3 * (p.upper - p.lower)
+            pressed = [bound for bound in (p.lower, p.upper)
+                       if abs(v - bound) < near and abs(bound - p.neutral) >= near]
+            if pressed:
                 reasons.append(f"{p.name} pressed against its range [{p.lower:g}, {p.upper:g}]")
         if explained < settings.min_explained_fraction and p_value < settings.detection_alpha:
             reasons.append(f"explains {100 * explained:.0f} % of the excess misfit and "
                            f"leaves misfit the test detects")
-    gain = _gain(held or data, base_held, _held_out_raw(data, held, result, start_model))
+    gain = _gain(held or data, base_held, _held_out_raw(data, held, result, start_model),
+                 settings.holdout_gain_se)
     if not reasons and not gain["passes"]:
         reasons.append("the held-out error does not fall beyond its spread")
-    return RunCandidate(name, result, delta_bic, explained, p_value, values, ci, gain, reasons,
-                        linear)
+    return RunCandidate(name, result, delta_bic, explained, p_value, values, ci, gain, reasons)
 
 
 def detect(data: RunData, result: RunFit, p_value: float, dof: float) -> dict:
