@@ -11,7 +11,8 @@ independent values (Bartlett 1946).
 Cross-correlation of a residual with the input (the mean commanded duty): a peak at a
 positive lag (the residual follows the input) is dynamics the model lacks between duty
 and measurement; at a negative lag (the input follows the residual) it is the controller
-reacting to what the model got wrong, i.e. feedback through the closed loop.
+reacting to what the model got wrong, i.e. feedback through the closed loop. A peak only
+counts beyond what two unrelated series with the same autocorrelations would show.
 """
 
 from __future__ import annotations
@@ -19,6 +20,7 @@ from __future__ import annotations
 import math
 
 import numpy as np
+from scipy.stats import norm
 
 from rover_hil.plant.terrain import terrain_from_spec
 
@@ -53,12 +55,20 @@ def autocorrelation(r: np.ndarray, period_s: float) -> dict:
             else float(r.size * period_s)}
 
 
+def _acf(x: np.ndarray, max_lag: int) -> np.ndarray:
+    full = np.correlate(x, x, mode="full")[x.size - 1:x.size + max_lag]
+    return full / full[0]
+
+
 def cross_correlation(r: np.ndarray, u: np.ndarray, period_s: float) -> dict:
-    """Peak of corr(residual(t + lag), input(t)) over |lag| ≤ MAX_LAG_S."""
+    """Peak of corr(residual(t + lag), input(t)) over |lag| ≤ MAX_LAG_S, against the band
+    that two unrelated series with these autocorrelations would stay within: Bartlett's
+    variance of a cross-correlation, Σ_k ρ_r(k)·ρ_u(k)/n, at the 95 % level for the
+    largest of the 2L + 1 lags looked at (Bonferroni)."""
     ok = np.isfinite(r) & np.isfinite(u)
     r, u = r[ok] - r[ok].mean(), u[ok] - u[ok].mean()
     if r.size < 8 or not np.any(r) or not np.any(u):
-        return {"peak": 0.0, "lag_s": 0.0, "reading": "no input variation"}
+        return {"peak": 0.0, "lag_s": 0.0, "band": math.nan, "reading": "no input variation"}
     max_lag = min(int(MAX_LAG_S / period_s), r.size // 4)
     scale = math.sqrt(float(np.dot(r, r)) * float(np.dot(u, u)))
     best, best_lag = 0.0, 0
@@ -66,9 +76,11 @@ def cross_correlation(r: np.ndarray, u: np.ndarray, period_s: float) -> dict:
         c = (np.dot(r[lag:], u[:u.size - lag]) if lag >= 0 else np.dot(r[:lag], u[-lag:])) / scale
         if abs(c) > abs(best):
             best, best_lag = float(c), lag
-    bound = 2.0 / math.sqrt(r.size)  # white-noise 95 % band
+    rho_r, rho_u = _acf(r, max_lag), _acf(u, max_lag)
+    variance = max(float(rho_r[0] * rho_u[0] + 2.0 * np.dot(rho_r[1:], rho_u[1:])), 1.0) / r.size
+    bound = float(norm.isf(0.025 / (2 * max_lag + 1))) * math.sqrt(variance)
     if abs(best) < bound:
-        reading = "none beyond the white-noise band"
+        reading = "none beyond what unrelated series would show"
     elif best_lag > 0:
         reading = "the residual follows the input: unmodelled dynamics"
     elif best_lag < 0:
