@@ -11,10 +11,12 @@ from pathlib import Path
 
 import can
 import cantools
+import numpy as np
 import pytest
 
 from protocol import MESSAGES, CanDecoder, can_budget
 from protocol.can import HOST, message_segments
+from rover_hil.discrepancy.runs.log import read_run_log
 from tests.harness import read_log, run_cli, run_drive
 
 from .test_traction import run_demo
@@ -108,6 +110,12 @@ def test_recorded_can_traffic_decodes_with_cantools_as_with_the_codec(emulator, 
                 for r in rows]
 
     assert comparable(read_log(decoded)) == comparable(read_log(log))
+    # ... which the discrepancy workflow on run logs reads as it reads the station's log
+    from_can, from_station = read_run_log(decoded), read_run_log(log)
+    assert from_can.time_s.tolist() == from_station.time_s.tolist()
+    assert from_can.duty.tolist() == from_station.duty.tolist()
+    for channel, values in from_station.measured.items():
+        np.testing.assert_array_equal(from_can.measured[channel], values)
 
 
 def test_can_decode_of_a_file_that_is_no_can_log_is_one_sentence(tmp_path):

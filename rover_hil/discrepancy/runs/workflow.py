@@ -9,9 +9,9 @@ and show the gap shrink, with the acceptance rules of the single-wheel workflow
 3. Detect: lack of fit (χ² against its degrees of freedom, on effective counts),
    residual autocorrelation and residual–input cross-correlation per channel, and
    localise per channel and terrain segment and in time.
-4. Name: each rover effect of the library is fitted with the soil from the calibration
-   (a few DFO-LS iterations each), and the best continue until they settle. One is
-   accepted only if
+4. Name: each rover effect of the library is fitted alone on the calibrated soil (a few
+   DFO-LS iterations each); the three that remove the most misfit are then fitted with
+   the soil until they settle. One is accepted only if
    ΔBIC ≥ ``accept_delta_bic``, its 95 % interval excludes its neutral value, it is not
    pressed against its range, it explains at least ``min_explained_fraction`` of the
    excess misfit (or leaves none the lack-of-fit test detects), and the error on the
@@ -36,6 +36,7 @@ from rover_hil.link.lifeline import die_with_parent
 from rover_hil.plant.effects import LIBRARY as ROVER_EFFECTS
 from rover_hil.wheel.model import WheelModel
 
+from ..parameters import set_values
 from ..settings import Settings
 from . import diagnostics as D
 from .fit import (
@@ -56,8 +57,8 @@ from .replay import Replay
 RUN_SOIL_PARAMETERS = ("friction_angle_deg", "shear_deformation_m")
 HOLDOUT_FRACTION = 1.0 / 3.0
 MIN_HELD_OUT = 20  # held-out samples a gain is judged on
-FIRST_PASS = 6  # DFO-LS iterations for every candidate, before the best are refined
-REFINED = 2  # how many of the best first-pass candidates are refined
+FIRST_PASS = 5  # DFO-LS iterations of every effect alone, on the calibrated soil
+REFINED = 3  # how many of the best are then fitted with the soil
 
 
 @dataclass
@@ -201,7 +202,6 @@ def _run(replays, start_model, held_out, settings, mapper) -> RunResult:
     settings.say("calibrating the soil on the replayed logs")
     start_fit = RunFit(soil, start_values, float(np.sum(weighted(data, raw0) ** 2)), raw0, first)
     baseline = fit(data, start_model, soil, start_values, base=start_fit)
-    refresh_jacobian(data, start_model, baseline)
     timings["calibrate"] = time.perf_counter() - t_start
     base_p, base_dof = _lack_of_fit(data, baseline)
     misfit = base_p < settings.detection_alpha
@@ -216,17 +216,22 @@ def _run(replays, start_model, held_out, settings, mapper) -> RunResult:
     base_held = _held_out_raw(data, held, baseline, start_model)
     quiet = replace(settings, progress=None)  # what goes to the workers
     settings.say(f"fitting {', '.join(library)}")
-    first_pass = list(mapper(_first_pass, [(data, start_model, soil, baseline, name)
+    calibrated = set_values(start_model, dict(zip(RUN_SOIL_PARAMETERS, baseline.values,
+                                                  strict=True)))
+    first_pass = list(mapper(_first_pass, [(data, calibrated, baseline, name)
                                            for name in library]))
     timings["probe"] = time.perf_counter() - t_start
     first_pass.sort(key=lambda item: item[1].chi2)
     promising = [k for k, (_, result) in enumerate(first_pass[:REFINED])
                  if base_bic - _bic(data, result) >= settings.accept_delta_bic]
     if promising:
-        settings.say(f"refining {', '.join(first_pass[k][0] for k in promising)}")
-    refined = list(mapper(_refine, [(data, start_model, first_pass[k][1]) for k in promising]))
-    for k, result in zip(promising, refined, strict=True):
-        first_pass[k] = (first_pass[k][0], result)
+        settings.say(f"fitting {', '.join(first_pass[k][0] for k in promising)} with the soil")
+    refined = list(mapper(_refine, [(data, start_model, soil, baseline, first_pass[k][1])
+                                    for k in promising]))
+    # every candidate is judged as a fit with the soil
+    first_pass = [(name, refined[promising.index(k)] if k in promising
+                   else _with_soil(soil, baseline, result))
+                  for k, (name, result) in enumerate(first_pass)]
     candidates = list(mapper(_judge, [(data, held, start_model, baseline, base_held, base_bic,
                                        excess, base_p, name, result, len(soil), quiet)
                                       for name, result in first_pass]))
@@ -282,18 +287,26 @@ def _telling_apart(data: RunData, a: RunCandidate, b: RunCandidate) -> dict:
 
 
 def _first_pass(job) -> tuple[str, RunFit]:
-    data, start_model, soil, baseline, name = job
+    """The effect alone on the calibrated soil: a cheap fit that ranks the candidates."""
+    data, calibrated, baseline, name = job
     params = effect_params(name)
-    return name, fit(data, start_model, [*soil, *params],
-                     [*baseline.values, *[p.neutral for p in params]], base=baseline,
+    return name, fit(data, calibrated, params, [p.neutral for p in params], base=baseline,
                      extra_evaluations=FIRST_PASS)
 
 
+def _with_soil(soil, baseline: RunFit, result: RunFit) -> RunFit:
+    """A first-pass fit as a fit of soil and effect, the soil where the baseline left it."""
+    return RunFit([*soil, *result.params], [*baseline.values, *result.values], result.chi2,
+                  result.raw, result.predicted, None, result.evaluations)
+
+
 def _refine(job) -> RunFit:
-    data, start_model, result = job
-    again = fit(data, start_model, result.params, result.values, base=result)
-    again.evaluations += result.evaluations
-    return again
+    """The effect and the soil together, from the first pass's effect value."""
+    data, start_model, soil, baseline, result = job
+    joint = fit(data, start_model, [*soil, *result.params], [*baseline.values, *result.values],
+                base=_with_soil(soil, baseline, result))
+    joint.evaluations += result.evaluations
+    return joint
 
 
 def _judge(job) -> RunCandidate:
