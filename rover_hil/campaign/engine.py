@@ -76,7 +76,8 @@ def open_cluster(workers: int | None = None, scheduler: str | None = None):
         else:
             cluster = LocalCluster(n_workers=workers or 1, threads_per_worker=1,
                                    processes=True, dashboard_address=":0",
-                                   silence_logs=logging.ERROR)
+                                   silence_logs=logging.ERROR,
+                                   preload=["rover_hil.campaign.worker_setup"])
             client = Client(cluster)
     except BaseException:
         if cluster is not None:

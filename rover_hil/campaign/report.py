@@ -59,12 +59,15 @@ def _heat_maps(rows: list[dict], axes: list[str], png: Path) -> bool:
     for frame, (x_axis, y_axis) in zip(grid.flat, pairs, strict=False):
         x_of, x_labels, x_levels = _levels(rows, x_axis)
         y_of, y_labels, y_levels = _levels(rows, y_axis)
-        rate = np.full((len(y_levels), len(x_levels)), np.nan)
-        for j, y in enumerate(y_levels):
-            for i, x in enumerate(x_levels):
-                chosen = [k for k in range(len(rows)) if x_of[k] == x and y_of[k] == y]
-                if chosen:
-                    rate[j, i] = passed[chosen].mean()
+        x_index = {level: i for i, level in enumerate(x_levels)}
+        y_index = {level: j for j, level in enumerate(y_levels)}
+        cells = (np.array([y_index[v] for v in y_of]), np.array([x_index[v] for v in x_of]))
+        runs = np.zeros((len(y_levels), len(x_levels)))
+        passes = np.zeros_like(runs)
+        np.add.at(runs, cells, 1.0)
+        np.add.at(passes, cells, passed)
+        with np.errstate(invalid="ignore", divide="ignore"):
+            rate = np.where(runs > 0, passes / runs, np.nan)
         image = frame.imshow(rate, vmin=0.0, vmax=1.0, cmap="RdYlGn", origin="lower",
                              aspect="auto")
         for (j, i), value in np.ndenumerate(rate):

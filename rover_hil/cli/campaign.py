@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import importlib.util
+import os
 import sys
 import time
 from pathlib import Path
@@ -16,8 +17,8 @@ import click
 @click.option("--out", "out_dir", type=click.Path(file_okay=False, path_type=Path), required=True,
               help="Folder for the results table (results/*.parquet), report.md and its plots.")
 @click.option("--workers", type=click.IntRange(min=1, max=1024), default=None,
-              help="Worker processes of the embedded Dask LocalCluster (one thread each).  "
-                   "[default: 1]")
+              help="Worker processes of the embedded Dask LocalCluster, one thread each.  "
+                   "[default: one per CPU this process may use]")
 @click.option("--scheduler", default=None, metavar="tcp://HOST:PORT",
               help="Run on this Dask scheduler's workers instead (they need rover-hil "
                    "installed; per-run logs need a folder they all reach).")
@@ -55,6 +56,8 @@ def campaign(campaign_file, out_dir, workers, scheduler, link, resume, keep_logs
                                    "pip install 'rover-hil[campaign]'")
     if workers is not None and scheduler is not None:
         raise click.UsageError("give either --workers (a local cluster) or --scheduler, not both")
+    if scheduler is None and workers is None:
+        workers = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count()
     try:
         chosen = load_campaign(campaign_file)
         runs = plan(chosen, link)
@@ -84,7 +87,7 @@ def campaign(campaign_file, out_dir, workers, scheduler, link, resume, keep_logs
     started = time.monotonic()
     try:
         with stops, open_cluster(workers, scheduler) as (client, dashboard):
-            where = scheduler or f"a local Dask cluster of {workers or 1} worker process(es)"
+            where = scheduler or f"a local Dask cluster of {workers} worker process(es)"
             click.echo(f"campaign {chosen.name}: {len(runs)} runs ({len(done)} already in "
                        f"{out_dir}), link {link}, on {where}", err=True)
             if dashboard:
