@@ -73,6 +73,7 @@ def open_cluster(workers: int | None = None, scheduler: str | None = None):
             except (OSError, TimeoutError, ValueError) as exc:
                 raise EngineError(f"cannot reach the Dask scheduler {scheduler}: "
                                   f"{exc or type(exc).__name__}") from None
+            _check_workers(client, scheduler)
         else:
             cluster = LocalCluster(n_workers=workers or 1, threads_per_worker=1,
                                    processes=True, dashboard_address=":0",
@@ -90,6 +91,29 @@ def open_cluster(workers: int | None = None, scheduler: str | None = None):
         client.close()
         if cluster is not None:
             cluster.close()
+
+
+def _worker_version() -> str:
+    from rover_hil import __version__
+
+    return __version__
+
+
+def _check_workers(client, scheduler: str) -> None:
+    """`EngineError` unless every worker there is now runs this version of rover-hil."""
+    from rover_hil import __version__
+
+    try:
+        versions = client.run(_worker_version)
+    except Exception as exc:  # noqa: BLE001 - whatever a worker raised, in one sentence
+        client.close()
+        raise EngineError(f"a worker of {scheduler} cannot run rover-hil "
+                          f"({type(exc).__name__}: {exc}): install it there") from None
+    other = {worker: v for worker, v in versions.items() if v != __version__}
+    if other:
+        client.close()
+        worker, version = next(iter(other.items()))
+        raise EngineError(f"the worker {worker} runs rover-hil {version}, not {__version__}")
 
 
 def run_campaign(client, runs, *, out_dir: Path, link: str, criteria, campaign_seed: int,

@@ -1,11 +1,14 @@
-"""A run's metrics: the ground truth's (`rover_hil.reports.traction.run_metrics`) and what
-the boards and the station counted (watchdog trips, board faults, reply timeouts)."""
+"""A run's metrics: the ground truth's (`rover_hil.reports.traction.run_metrics`; its
+``duration_s`` is ``simulated_s`` here, beside the ``duration_s`` axis a campaign may set)
+and what the boards and the station counted (watchdog trips, board faults, reply
+timeouts, control cycles)."""
 
 from __future__ import annotations
 
 from rover_hil.reports.traction import run_metrics
 
-TRUTH_METRICS = ("duration_s", "max_slip", "time_slip_above_0_9_s", "distance_m",
+_RENAMED = {"duration_s": "simulated_s"}
+TRUTH_METRICS = ("simulated_s", "max_slip", "time_slip_above_0_9_s", "distance_m",
                  "final_velocity_m_s", "max_velocity_m_s", "final_sinkage_m", "max_sinkage_m",
                  "energy_J")
 COUNT_METRICS = ("watchdog_trips", "board_faults", "reply_timeouts", "control_cycles")
@@ -15,7 +18,8 @@ METRICS = TRUTH_METRICS + COUNT_METRICS
 def run_row_metrics(summary: dict, truth, board_counters: dict) -> dict:
     """The metrics of one finished run: ``truth`` the plant's log (None for none), the
     station's ``summary``, the boards' ``board_counters``."""
-    found = run_metrics(truth) if truth is not None else {}
+    found = {_RENAMED.get(name, name): value
+             for name, value in (run_metrics(truth) if truth is not None else {}).items()}
     if truth is not None and set(found) != set(TRUTH_METRICS):
         raise RuntimeError(f"the truth metrics changed: {sorted(found)}")  # keep METRICS in step
     metrics = {name: float(found.get(name, float("nan"))) for name in TRUTH_METRICS}

@@ -51,7 +51,7 @@ def _heat_maps(rows: list[dict], axes: list[str], png: Path) -> bool:
     plt = _pyplot()
     columns = min(3, len(pairs))
     lines = math.ceil(len(pairs) / columns)
-    figure, grid = plt.subplots(lines, columns, figsize=(4.6 * columns, 3.8 * lines),
+    figure, grid = plt.subplots(lines, columns, figsize=(5.6 * columns, 3.8 * lines),
                                 squeeze=False)
     for frame in grid.flat[len(pairs):]:
         frame.set_visible(False)

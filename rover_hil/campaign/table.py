@@ -53,10 +53,17 @@ def merged(rows: list[dict]) -> list[dict]:
     return list(best.values())
 
 
+def table_of(rows: list[dict]) -> pa.Table:
+    """``rows`` as a table with every column any of them has (null where a row has none):
+    a run that could not run has no metrics, say."""
+    columns = dict.fromkeys(name for row in rows for name in row)
+    return pa.table({name: [row.get(name) for row in rows] for name in columns})
+
+
 def read_table(out_dir: Path) -> pa.Table | None:
     """The campaign's table (one row per run), or None if no run has been written."""
     rows = merged(read_rows(out_dir))
-    return pa.Table.from_pylist(rows) if rows else None
+    return table_of(rows) if rows else None
 
 
 class PartWriter:
@@ -91,7 +98,7 @@ class PartWriter:
             return
         clock = time.perf_counter()
         name = f"part-{time.time_ns():020d}-{os.getpid()}-{uuid.uuid4().hex[:8]}.parquet"
-        table = pa.Table.from_pylist(self.pending)
+        table = table_of(self.pending)
         with atomic_path(self.folder / name, "results part") as temporary:
             pq.write_table(table, temporary)
         self.written.update(row["key"] for row in self.pending)
@@ -105,4 +112,4 @@ class PartWriter:
         self.flush()
 
 
-__all__ = ["PARTS", "PartWriter", "merged", "parts_folder", "read_rows", "read_table"]
+__all__ = ["PARTS", "PartWriter", "merged", "parts_folder", "read_rows", "read_table", "table_of"]

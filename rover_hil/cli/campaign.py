@@ -91,7 +91,9 @@ def campaign(campaign_file, out_dir, workers, scheduler, link, resume, keep_logs
             click.echo(f"campaign {chosen.name}: {len(runs)} runs ({len(done)} already in "
                        f"{out_dir}), link {link}, on {where}", err=True)
             if dashboard:
-                click.echo(f"Dask dashboard: {dashboard}", err=True)
+                bare = scheduler is None and importlib.util.find_spec("bokeh") is None
+                click.echo(f"Dask dashboard: {dashboard}"
+                           + (" (it needs bokeh: pip install bokeh)" if bare else ""), err=True)
             progress = run_campaign(client, runs, out_dir=out_dir, link=link,
                                     criteria=chosen.criteria, campaign_seed=chosen.seed,
                                     done_keys=done, logs_dir=logs_dir, on_progress=_show)

@@ -82,7 +82,7 @@ def test_resume_after_an_interrupted_campaign_runs_only_the_missing_runs(cluster
 
 def test_a_worker_killed_mid_campaign_has_its_runs_redone_elsewhere(cluster, tmp_path):
     address, (killed, survivor) = cluster
-    path = campaign_file(tmp_path, duration=6.0, more='"slip.target_slip" = [0.2, 0.3]')
+    path = campaign_file(tmp_path, duration=4.0, more='"slip.target_slip" = [0.2, 0.3]')
     out = tmp_path / "out"
     process = start(str(path), "--out", str(out), "--scheduler", address, "--link", "none")
     wait_for_rows(out, process)
