@@ -80,14 +80,35 @@ def test_resume_after_an_interrupted_campaign_runs_only_the_missing_runs(cluster
     assert f"{len(before)} already in" in err and (out / "report.md").exists()
 
 
+def _running_on(client, name: str) -> list[str]:
+    """The run keys the worker called ``name`` is running now."""
+    workers = client.scheduler_info()["workers"]
+    address = next(a for a, info in workers.items() if info["name"] == name)
+    return [key.rsplit("-", 1)[1] for key in client.processing().get(address, ())]
+
+
 def test_a_worker_killed_mid_campaign_has_its_runs_redone_elsewhere(cluster, tmp_path):
+    from distributed import Client
+
     address, (killed, survivor) = cluster
     path = campaign_file(tmp_path, duration=4.0, more='"slip.target_slip" = [0.2, 0.3]')
     out = tmp_path / "out"
     process = start(str(path), "--out", str(out), "--scheduler", address, "--link", "none")
     wait_for_rows(out, process)
-    os.kill(killed.pid, signal.SIGKILL)
-    killed.wait()
+    with Client(address, timeout=30) as client:
+        # Frozen first, so that what the scheduler says it runs is not finished meanwhile.
+        deadline = time.monotonic() + 60
+        while True:
+            assert time.monotonic() < deadline, "worker a ran nothing"
+            if _running_on(client, "a"):
+                os.kill(killed.pid, signal.SIGSTOP)
+                time.sleep(0.3)
+                if lost := _running_on(client, "a"):
+                    break
+                os.kill(killed.pid, signal.SIGCONT)
+            time.sleep(0.01)
+        os.kill(killed.pid, signal.SIGKILL)
+        killed.wait()
     lost_at = time.time()
     code, _, err = finish(process)
     assert code == 0, err
@@ -95,6 +116,8 @@ def test_a_worker_killed_mid_campaign_has_its_runs_redone_elsewhere(cluster, tmp
     keys = [row["key"] for row in rows]
     assert len(keys) == len(set(keys)) == 12  # complete, nothing written twice
     assert all(row["error"] is None for row in rows)
+    by_key = {row["key"]: row for row in rows}
+    assert all(by_key[key]["pid"] == survivor.pid for key in lost)  # redone elsewhere
     later = [row for row in rows if row["started_at"] > lost_at]
     assert later and {row["pid"] for row in later} == {survivor.pid}
     assert {row["pid"] for row in rows} <= {killed.pid, survivor.pid}
