@@ -11,6 +11,7 @@ again by ``--resume``), then the later one. `PartWriter` never writes a key twic
 from __future__ import annotations
 
 import os
+import threading
 import time
 import uuid
 from pathlib import Path
@@ -68,8 +69,10 @@ def read_table(out_dir: Path) -> pa.Table | None:
 
 class PartWriter:
     """Writes rows to new parts: at once when the last part is ``every_s`` old, else once
-    ``batch`` rows wait (and whatever waits at `close`). Slow runs get a part each; fast
-    ones a part per ``every_s`` at most, however many."""
+    ``batch`` rows wait or ``every_s`` has passed since the last part (a thread of its
+    own waits for that, in the kernel), and whatever waits at `close`. So no finished row
+    waits more than ``every_s`` to be written; slow runs get a part each, fast ones a part
+    per ``batch`` rows or per ``every_s``."""
 
     def __init__(self, out_dir: Path, *, batch: int = 64, every_s: float = 2.0,
                  written: set[str] | None = None):
@@ -83,32 +86,65 @@ class PartWriter:
         self.parts_written = 0
         self.write_s = 0.0  # time spent writing parts
         self._last_flush = -float("inf")
+        self._lock = threading.Condition()
+        self._closed = False
+        self._failure: OutputError | None = None  # of the thread's last write
+        self._thread = threading.Thread(target=self._flush_when_due, name="parts", daemon=True)
+        self._thread.start()
 
     def add(self, row: dict) -> bool:
         """Queue ``row``; False (and nothing queued) if its key is already written."""
-        if row["key"] in self.written or any(r["key"] == row["key"] for r in self.pending):
-            return False
-        self.pending.append(row)
-        if len(self.pending) >= self.batch or time.monotonic() - self._last_flush >= self.every_s:
-            self.flush()
-        return True
+        with self._lock:
+            self._raise_failure()
+            if row["key"] in self.written or any(r["key"] == row["key"] for r in self.pending):
+                return False
+            self.pending.append(row)
+            if len(self.pending) >= self.batch or time.monotonic() - self._last_flush >= self.every_s:
+                self.flush()
+            else:
+                self._lock.notify()
+            return True
+
+    def _flush_when_due(self) -> None:
+        with self._lock:
+            while not self._closed:
+                due = self._last_flush + self.every_s - time.monotonic()
+                if not self.pending or due > 0:
+                    self._lock.wait(due if self.pending else None)
+                    continue
+                try:
+                    self.flush()
+                except OutputError as exc:  # said by the next add or close
+                    self._failure = exc
+                    self._lock.wait()
+
+    def _raise_failure(self) -> None:
+        if self._failure is not None:
+            failure, self._failure = self._failure, None
+            raise failure
 
     def flush(self) -> None:
-        if not self.pending:
-            return
-        clock = time.perf_counter()
-        name = f"part-{time.time_ns():020d}-{os.getpid()}-{uuid.uuid4().hex[:8]}.parquet"
-        table = table_of(self.pending)
-        with atomic_path(self.folder / name, "results part") as temporary:
-            pq.write_table(table, temporary)
-        self.written.update(row["key"] for row in self.pending)
-        self.rows_written += len(self.pending)
-        self.parts_written += 1
-        self.pending = []
-        self.write_s += time.perf_counter() - clock
-        self._last_flush = time.monotonic()
+        with self._lock:
+            if not self.pending:
+                return
+            clock = time.perf_counter()
+            name = f"part-{time.time_ns():020d}-{os.getpid()}-{uuid.uuid4().hex[:8]}.parquet"
+            with atomic_path(self.folder / name, "results part") as temporary:
+                pq.write_table(table_of(self.pending), temporary)
+            self.written.update(row["key"] for row in self.pending)
+            self.rows_written += len(self.pending)
+            self.parts_written += 1
+            self.pending = []
+            self.write_s += time.perf_counter() - clock
+            self._last_flush = time.monotonic()
 
     def close(self) -> None:
+        """Write what waits and stop the thread."""
+        with self._lock:
+            self._closed = True
+            self._lock.notify()
+        self._thread.join()
+        self._raise_failure()
         self.flush()
 
 

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 from rover_hil.campaign.table import PartWriter, read_rows, read_table
+from tests.harness import wait_until
 
 
 def test_parts_merge_into_one_row_per_key_with_every_column(tmp_path):
@@ -22,3 +23,14 @@ def test_parts_merge_into_one_row_per_key_with_every_column(tmp_path):
     table = read_table(tmp_path).to_pylist()
     assert sorted((r["key"], r["max_slip"], r["error"]) for r in table) == [
         ("a", 0.95, None), ("b", 0.4, None)]
+
+
+def test_a_finished_run_is_written_without_waiting_for_the_next(tmp_path):
+    writer = PartWriter(tmp_path, batch=64, every_s=0.2)
+    writer.add({"key": "a", "error": None})  # the first part: at once
+    writer.add({"key": "b", "error": None})  # waits for the next part, which comes by itself
+    try:
+        wait_until(lambda: len(read_rows(tmp_path)) == 2, 30.0, "the second row's part")
+    finally:
+        writer.close()
+    assert writer.parts_written == 2
