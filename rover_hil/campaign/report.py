@@ -95,9 +95,13 @@ def _distributions(rows: list[dict], png: Path) -> list[str]:
     for frame in grid.flat[len(shown):]:
         frame.set_visible(False)
     for frame, metric in zip(grid.flat, shown, strict=False):
-        values = [float(row[metric]) for row in rows if _finite(row.get(metric))]
-        frame.hist(values, bins=min(30, max(5, len(values) // 3)), color="steelblue")
+        split = [[float(row[metric]) for row in rows if _finite(row.get(metric))
+                  and bool(row["passed"]) is verdict] for verdict in (True, False)]
+        count = len(split[0]) + len(split[1])
+        frame.hist(split, bins=min(30, max(5, count // 3)), stacked=True,
+                   color=("seagreen", "firebrick"), label=("passed", "failed"))
         frame.set_title(metric, fontsize=9)
+    grid.flat[0].legend(fontsize=7)
     figure.tight_layout()
     _save(plt, figure, png, 100)
     return shown
