@@ -70,8 +70,11 @@ def run_in_process(out_dir: Path, scenario, controller, *, seed: int,
     boards_link = SerialLink(boards_end, drop_on_timeout=True)
     boards_link.port = faults.wrap_port(boards_link.port, "serial", BAUD)
     try:
+        # The scenario's rover effects, as `emulate --scenario` gives its plant.
+        effects = tuple(getattr(scenario, "rover_effects", ()))
         rover = build_rover(scenario.terrain, "bogie", 1e-3,
-                            load_plant_model(model) if model else None)
+                            load_plant_model(model) if model else None,
+                            **({"rover_effects": effects} if effects else {}))
         plant = InProcessPlant(rover, truth_stream)
         emulator = Emulator(boards_link, BoardConfig(time_mode="lockstep", seed=seed), plant,
                             faults=faults)

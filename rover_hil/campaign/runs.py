@@ -42,6 +42,7 @@ class RunSpec:
     point: tuple[tuple[str, object], ...]  # axis → value as the table shows it
     replicate: int
     resolved: dict  # terrain, duration_s, controller, settings, soil, faults, replicate
+    # (and effects, when the base scenario has rover effects)
 
     @property
     def controller(self) -> str:
@@ -52,9 +53,12 @@ class RunSpec:
         return self.resolved["settings"]
 
     def scenario_toml(self) -> str:
-        """The run as a scenario file: terrain, duration and faults (`load_scenario` reads it)."""
+        """The run as a scenario file: terrain, duration, the base's rover effects and the
+        faults (`load_scenario` reads it)."""
         return toml_text({"name": f"run-{self.key}", "duration_s": self.resolved["duration_s"],
                           "seed": self.seed, "terrain": self.resolved["terrain"],
+                          **({"effects": self.resolved["effects"]}
+                             if "effects" in self.resolved else {}),
                           "faults": self.resolved["faults"]})
 
     def model_json(self) -> str | None:
@@ -159,8 +163,12 @@ def _resolved_point(campaign: Campaign, point: dict, link_kind: str, where: str)
         except FaultError as exc:
             raise CampaignError(f"{where}: {exc}") from None
     duration = point.get("duration_s", campaign.duration_s or scenario.duration_s)
-    return {"terrain": terrain, "duration_s": float(duration), "controller": controller,
-            "settings": settings, "soil": soil, "faults": [_fault_table(s) for s in faults]}
+    resolved = {"terrain": terrain, "duration_s": float(duration), "controller": controller,
+                "settings": settings, "soil": soil, "faults": [_fault_table(s) for s in faults]}
+    effects = {name: list(values) for name, values in getattr(scenario, "rover_effects", ())}
+    if effects:  # the base scenario's [effects] (rover effects the plant runs)
+        resolved["effects"] = effects
+    return resolved
 
 
 @cache
