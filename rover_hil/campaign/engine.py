@@ -20,6 +20,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from .execute import execute_run
+from .metrics import TRUTH_METRICS
 from .table import PartWriter
 
 _LOST = "a worker died while running it"
@@ -161,8 +162,6 @@ def _row_of(future, run, link: str, criteria, campaign_seed: int) -> dict:
     exception = future.exception()
     name = type(exception).__name__
     why = _LOST if name == "KilledWorker" else f"{name}: {exception}"
-    from .metrics import TRUTH_METRICS
-
     row = {"key": run.key, "seed": run.seed, "campaign_seed": campaign_seed,
            "replicate": run.replicate, "link": link, "controller": run.controller,
            **dict(run.point), **{m: float("nan") for m in TRUTH_METRICS}, "error": why,
