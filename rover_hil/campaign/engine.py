@@ -20,6 +20,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from .execute import execute_run
+from .metrics import TRUTH_METRICS
 from .table import PartWriter
 
 _LOST = "a worker died while running it"
@@ -73,10 +74,12 @@ def open_cluster(workers: int | None = None, scheduler: str | None = None):
             except (OSError, TimeoutError, ValueError) as exc:
                 raise EngineError(f"cannot reach the Dask scheduler {scheduler}: "
                                   f"{exc or type(exc).__name__}") from None
+            _check_workers(client, scheduler)
         else:
             cluster = LocalCluster(n_workers=workers or 1, threads_per_worker=1,
                                    processes=True, dashboard_address=":0",
-                                   silence_logs=logging.ERROR)
+                                   silence_logs=logging.ERROR,
+                                   preload=["rover_hil.campaign.worker_setup"])
             client = Client(cluster)
     except BaseException:
         if cluster is not None:
@@ -89,6 +92,29 @@ def open_cluster(workers: int | None = None, scheduler: str | None = None):
         client.close()
         if cluster is not None:
             cluster.close()
+
+
+def _worker_version() -> str:
+    from rover_hil import __version__
+
+    return __version__
+
+
+def _check_workers(client, scheduler: str) -> None:
+    """`EngineError` unless every worker there is now runs this version of rover-hil."""
+    from rover_hil import __version__
+
+    try:
+        versions = client.run(_worker_version)
+    except Exception as exc:  # noqa: BLE001 - whatever a worker raised, in one sentence
+        client.close()
+        raise EngineError(f"a worker of {scheduler} cannot run rover-hil "
+                          f"({type(exc).__name__}: {exc}): install it there") from None
+    other = {worker: v for worker, v in versions.items() if v != __version__}
+    if other:
+        client.close()
+        worker, version = next(iter(other.items()))
+        raise EngineError(f"the worker {worker} runs rover-hil {version}, not {__version__}")
 
 
 def run_campaign(client, runs, *, out_dir: Path, link: str, criteria, campaign_seed: int,
@@ -136,8 +162,6 @@ def _row_of(future, run, link: str, criteria, campaign_seed: int) -> dict:
     exception = future.exception()
     name = type(exception).__name__
     why = _LOST if name == "KilledWorker" else f"{name}: {exception}"
-    from .metrics import TRUTH_METRICS
-
     row = {"key": run.key, "seed": run.seed, "campaign_seed": campaign_seed,
            "replicate": run.replicate, "link": link, "controller": run.controller,
            **dict(run.point), **{m: float("nan") for m in TRUTH_METRICS}, "error": why,

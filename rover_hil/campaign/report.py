@@ -51,7 +51,7 @@ def _heat_maps(rows: list[dict], axes: list[str], png: Path) -> bool:
     plt = _pyplot()
     columns = min(3, len(pairs))
     lines = math.ceil(len(pairs) / columns)
-    figure, grid = plt.subplots(lines, columns, figsize=(4.6 * columns, 3.8 * lines),
+    figure, grid = plt.subplots(lines, columns, figsize=(5.6 * columns, 3.8 * lines),
                                 squeeze=False)
     for frame in grid.flat[len(pairs):]:
         frame.set_visible(False)
@@ -59,12 +59,15 @@ def _heat_maps(rows: list[dict], axes: list[str], png: Path) -> bool:
     for frame, (x_axis, y_axis) in zip(grid.flat, pairs, strict=False):
         x_of, x_labels, x_levels = _levels(rows, x_axis)
         y_of, y_labels, y_levels = _levels(rows, y_axis)
-        rate = np.full((len(y_levels), len(x_levels)), np.nan)
-        for j, y in enumerate(y_levels):
-            for i, x in enumerate(x_levels):
-                chosen = [k for k in range(len(rows)) if x_of[k] == x and y_of[k] == y]
-                if chosen:
-                    rate[j, i] = passed[chosen].mean()
+        x_index = {level: i for i, level in enumerate(x_levels)}
+        y_index = {level: j for j, level in enumerate(y_levels)}
+        cells = (np.array([y_index[v] for v in y_of]), np.array([x_index[v] for v in x_of]))
+        runs = np.zeros((len(y_levels), len(x_levels)))
+        passes = np.zeros_like(runs)
+        np.add.at(runs, cells, 1.0)
+        np.add.at(passes, cells, passed)
+        with np.errstate(invalid="ignore", divide="ignore"):
+            rate = np.where(runs > 0, passes / runs, np.nan)
         image = frame.imshow(rate, vmin=0.0, vmax=1.0, cmap="RdYlGn", origin="lower",
                              aspect="auto")
         for (j, i), value in np.ndenumerate(rate):
@@ -92,9 +95,13 @@ def _distributions(rows: list[dict], png: Path) -> list[str]:
     for frame in grid.flat[len(shown):]:
         frame.set_visible(False)
     for frame, metric in zip(grid.flat, shown, strict=False):
-        values = [float(row[metric]) for row in rows if _finite(row.get(metric))]
-        frame.hist(values, bins=min(30, max(5, len(values) // 3)), color="steelblue")
+        split = [[float(row[metric]) for row in rows if _finite(row.get(metric))
+                  and bool(row["passed"]) is verdict] for verdict in (True, False)]
+        count = len(split[0]) + len(split[1])
+        frame.hist(split, bins=min(30, max(5, count // 3)), stacked=True,
+                   color=("seagreen", "firebrick"), label=("passed", "failed"))
         frame.set_title(metric, fontsize=9)
+    grid.flat[0].legend(fontsize=7)
     figure.tight_layout()
     _save(plt, figure, png, 100)
     return shown
