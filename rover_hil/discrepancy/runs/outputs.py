@@ -206,13 +206,13 @@ def report(result, s: dict, figures: dict | None) -> str:
               "Localised window (board time): " + ", ".join(
                   f"{a:.2f}–{b:.2f} s" for a, b in s["detection"]["windows_s"]) + ".", "",
               "## Candidates", "",
-              "| effect | values | ΔBIC | explained | held-out gain (mean ± se) | accepted | why not |",
+              "| effect | values | ΔBIC | explained | held-out χ² gain ± se | accepted | why not |",
               "|---|---|---:|---:|---:|---|---|"]
     for c in s["candidates"]:
         g = c["holdout_gain"] or {}
         lines.append(f"| {c['name']} | {', '.join(_fmt(v) for v in c['values'])} | "
                      f"{_fmt(c['delta_bic'], 4)} | {_fmt(100 * c['explained_fraction'], 3)} % | "
-                     f"{_fmt(g.get('mean'), 3)} ± {_fmt(g.get('se'), 2)} | "
+                     f"{_fmt(g.get('chi2_gain'), 3)} ± {_fmt(g.get('se'), 2)} | "
                      f"{'yes' if c['accepted'] else 'no'} | {'; '.join(c['reasons'])} |")
     lines += ["", "## Before and after (held-out RMSE)", "", "| channel | baseline | final |",
               "|---|---:|---:|"]

@@ -16,7 +16,7 @@ and show the gap shrink, with the acceptance rules of the single-wheel workflow
    pressed against its range, it explains at least ``min_explained_fraction`` of the
    excess misfit (or leaves none the lack-of-fit test detects), and the error on the
    held-out samples falls by more than ``holdout_gain_se`` standard errors of the paired
-   gain (over the effective number of samples). Two that pass
+   gain, the standard error that the measurement noise gives it (`_gain`). Two that pass
    within ``ambiguity_delta_bic`` of each other are ``ambiguous``.
 5. Held out: the last third of every log (by time), or whole held-out logs.
 """
@@ -118,26 +118,26 @@ def _bic(data: RunData, result: RunFit) -> float:
 
 
 def _gain(data: RunData, base_raw: dict, final_raw: dict, se_factor: float) -> dict:
-    """Paired held-out gain, baseline χ² − final χ² per sample summed over the channels,
-    with the standard error of its mean over the effective number of samples (the noise's
-    correlation, as everywhere else in the workflow)."""
-    per_sample, scored = None, None
+    """Paired held-out gain: Σ (baseline residual² − final residual²)/σ² over the held-out
+    samples of every channel, and its standard error from the measurement noise. Both
+    models predict the same measurement, so with b = m_b + e and f = m_f + e the gain of a
+    sample is (m_b² − m_f² + 2·(b − f)·e)/σ²: its noise part has variance 4·(b − f)²/σ²,
+    known from the two predictions alone, and samples count by their effective number
+    (the noise's correlation). The gain passes when it exceeds ``se_factor`` of those
+    standard errors."""
+    gain = variance = 0.0
+    n = 0
     for c in data.channels():
         b, f = base_raw[c], final_raw[c]
         ok = np.isfinite(b) & np.isfinite(f)
-        gain = np.where(ok, (np.nan_to_num(b) ** 2 - np.nan_to_num(f) ** 2) / data.sigma[c] ** 2,
-                        0.0)
-        per_sample = gain if per_sample is None else per_sample + gain
-        scored = ok if scored is None else scored | ok
-    if per_sample is None or scored.sum() < MIN_HELD_OUT:
-        return {"mean": math.nan, "se": math.nan, "n": 0, "passes": False}
-    per_sample = per_sample[scored]
-    share = min(data.share.values()) if data.share else 1.0
-    n_eff = max(2.0, per_sample.size * share)
-    mean = float(per_sample.mean())
-    se = float(per_sample.std(ddof=1) / math.sqrt(n_eff))
-    return {"mean": mean, "se": se, "n": int(per_sample.size),
-            "passes": bool(mean > 0 and mean > se_factor * se)}
+        s2 = data.sigma[c] ** 2
+        gain += float(np.sum(b[ok] ** 2 - f[ok] ** 2)) / s2 * data.share[c]
+        variance += 4.0 * float(np.sum((b[ok] - f[ok]) ** 2)) / s2 * data.share[c]
+        n += int(ok.sum())
+    if n < MIN_HELD_OUT:
+        return {"chi2_gain": math.nan, "se": math.nan, "n": n, "passes": False}
+    se = math.sqrt(variance)
+    return {"chi2_gain": gain, "se": se, "n": n, "passes": bool(gain > 0 and gain > se_factor * se)}
 
 
 def _held_out_raw(data: RunData, held_out: RunData | None, fitted: RunFit,
@@ -186,22 +186,17 @@ def _run(replays, start_model, held_out, settings, mapper) -> RunResult:
     start_values = [p.neutral for p in soil]
     first = predict(data, start_model, soil, start_values)
     raw0 = residuals(data, first)
-    noise = {}
-    for c in CHANNELS:
-        if np.isfinite(raw0[c]).sum() >= 10:
-            noise[c] = D.noise_of(raw0[c], c, float(np.median(np.diff(replays[0].log.time_s))))
-            if c in settings.noise:
-                noise[c]["sigma"] = settings.noise[c]
-    data.sigma = {c: v["sigma"] for c, v in noise.items()}
-    data.share = {c: v["share"] for c, v in noise.items()}
-    if held is not None:
-        held.sigma, held.share = data.sigma, data.share
+    period_s = float(np.median(np.diff(replays[0].log.time_s)))
+    noise = _set_noise(data, held, raw0, period_s, settings)
     timings["replay"] = time.perf_counter() - t_start
 
-    # 2. Calibrate.
+    # 2. Calibrate; the noise again from the calibrated model's residuals, which have
+    # less misfit in their differences than the start model's.
     settings.say("calibrating the soil on the replayed logs")
     start_fit = RunFit(soil, start_values, float(np.sum(weighted(data, raw0) ** 2)), raw0, first)
     baseline = fit(data, start_model, soil, start_values, base=start_fit)
+    noise = _set_noise(data, held, baseline.raw, period_s, settings)
+    baseline.chi2 = float(np.sum(weighted(data, baseline.raw) ** 2))
     timings["calibrate"] = time.perf_counter() - t_start
     base_p, base_dof = _lack_of_fit(data, baseline)
     misfit = base_p < settings.detection_alpha
@@ -267,6 +262,23 @@ def _run(replays, start_model, held_out, settings, mapper) -> RunResult:
     return RunResult(verdict, data, held, start_model, baseline, final, candidates, accepted,
                      noise, detection, ambiguous, unexplained, settings, timings, messages,
                      held_predictions)
+
+
+def _set_noise(data: RunData, held: RunData | None, raw: dict, period_s: float,
+               settings: Settings) -> dict[str, dict]:
+    """Each channel's noise from ``raw`` residuals (`diagnostics.noise_of`; a σ given in
+    ``settings.noise`` wins), set on the fitted and the held-out data."""
+    noise = {}
+    for c in CHANNELS:
+        if np.isfinite(raw[c]).sum() >= 10:
+            noise[c] = D.noise_of(raw[c], c, period_s)
+            if c in settings.noise:
+                noise[c]["sigma"] = settings.noise[c]
+    data.sigma = {c: v["sigma"] for c, v in noise.items()}
+    data.share = {c: v["share"] for c, v in noise.items()}
+    if held is not None:
+        held.sigma, held.share = data.sigma, data.share
+    return noise
 
 
 def _telling_apart(data: RunData, a: RunCandidate, b: RunCandidate) -> dict:
