@@ -98,7 +98,8 @@ def selftest(seeds: int, duration_s: float, workers: int, cases: list[str]) -> d
         for row in pool.map(one_case, *zip(*jobs, strict=True)):
             rows.append(row)
             print(f"  {row['case']:20s} seed {row['seed']:2d}: {row['answer']:20s} "
-                  f"{'right' if row['right'] else 'WRONG'} ({row['seconds']:.1f} s)", flush=True)
+                  f"{'right' if row['right'] else 'WRONG'} ({row['seconds']:.1f} s)",
+                  file=sys.stderr, flush=True)
     answers = sorted({r["answer"] for r in rows})
     table = {case: {a: sum(1 for r in rows if r["case"] == case and r["answer"] == a)
                     for a in answers} for case in cases}
