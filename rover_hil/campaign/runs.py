@@ -24,13 +24,13 @@ from rover_hil.host.control import make_controller
 from rover_hil.outputs import write_atomically
 from rover_hil.plant.terrain import TerrainError, terrain_from_spec
 from rover_hil.scenarios import ScenarioError, builtin_names, load_scenario
+from rover_hil.scenarios.toml_text import toml_text
 from rover_hil.wheel.errors import ParameterError
 from rover_hil.wheel.model import WheelModel
 from rover_hil.wheel.parameters import parameter_set_from_dict
 
 from .axes import CampaignError, shown_value
 from .spec import Campaign
-from .toml_text import toml_text
 
 KEY_CHARS = 16
 

@@ -14,7 +14,6 @@ scenario and adds the ground truth's metrics to the station's summary. Errors ar
 from __future__ import annotations
 
 import contextlib
-import json
 import os
 import signal
 import subprocess
@@ -24,7 +23,7 @@ from pathlib import Path
 from rover_hil.host.session import SessionError, link_from_ready, run_station, wait_for_ready_file
 from rover_hil.link.can_config import CanConfig
 from rover_hil.link.lifeline import die_with_parent, process_gone
-from rover_hil.outputs import OutputError, prepare_folder
+from rover_hil.outputs import OutputError, prepare_folder, write_atomically
 
 START_TIMEOUT_S = 300.0  # the first start on a machine compiles the plant
 
@@ -131,27 +130,21 @@ def with_hidden(scenario, out_dir: Path, *, rover_effects=(), faults=(), duratio
     the real harness. Returns the new scenario."""
     from rover_hil.scenarios import load_scenario
 
-    def toml_value(value):
-        if isinstance(value, str):
-            return json.dumps(value)
-        if isinstance(value, (list, tuple)):
-            return "[" + ", ".join(toml_value(v) for v in value) + "]"
-        return repr(float(value)) if isinstance(value, float) else str(value)
+    from .toml_text import toml_text
 
-    lines = [f"name = {toml_value(scenario.name + '-hidden')}",
-             f"duration_s = {toml_value(float(duration_s or scenario.duration_s))}",
-             "[terrain]", *(f"{k} = {toml_value(v)}" for k, v in scenario.terrain.items()),
-             "[speed]", *(f"{k} = {toml_value(v)}" for k, v in scenario.speed.items()),
-             "[slip]", *(f"{k} = {toml_value(v)}" for k, v in scenario.slip.items())]
-    effects = dict(scenario.rover_effects)
-    effects.update(dict(rover_effects))
-    if effects:
-        lines += ["[effects]", *(f"{k} = {toml_value(list(v))}" for k, v in effects.items())]
-    for table in faults:
-        lines += ["[[faults]]", *(f"{k} = {toml_value(v)}" for k, v in table.items())]
+    effects = {**dict(scenario.rover_effects), **dict(rover_effects)}
+    text = toml_text({
+        "name": f"{scenario.name}-hidden",
+        "duration_s": float(duration_s or scenario.duration_s),
+        "seed": scenario.seed, "terrain": scenario.terrain, "speed": scenario.speed,
+        "slip": scenario.slip,
+        "effects": {name: list(values) for name, values in effects.items()},
+        "faults": [*({"kind": f.kind, **dict(f.params), "start_s": f.start_s,
+                      **({} if f.duration_s is None else {"duration_s": f.duration_s})}
+                     for f in scenario.faults), *faults],
+    })
     out_dir.mkdir(parents=True, exist_ok=True)
-    path = out_dir / "scenario.toml"
-    path.write_text("\n".join(lines) + "\n")
+    path = write_atomically(out_dir / "scenario.toml", text, "scenario")
     return load_scenario(str(path))
 
 
