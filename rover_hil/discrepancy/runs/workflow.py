@@ -313,12 +313,22 @@ def _with_soil(soil, baseline: RunFit, result: RunFit) -> RunFit:
 
 
 def _refine(job) -> RunFit:
-    """The effect and the soil together, from the first pass's effect value."""
+    """The effect and the soil together, from the first pass's effect value, starting the
+    soil both where the calibration left it (which leaned it towards the missing effect)
+    and where the start model has it; the better fit."""
     data, start_model, soil, baseline, result = job
-    joint = fit(data, start_model, [*soil, *result.params], [*baseline.values, *result.values],
-                base=_with_soil(soil, baseline, result))
-    joint.evaluations += result.evaluations
-    return joint
+    starts = [list(baseline.values)]
+    if any(abs(p.to_internal(p.neutral) - p.to_internal(v)) > 1e-9
+           for p, v in zip(soil, baseline.values, strict=True)):
+        starts.append([p.neutral for p in soil])
+    fits = []
+    for soil_start in starts:
+        base = _with_soil(soil, baseline, result) if soil_start is starts[0] else None
+        fits.append(fit(data, start_model, [*soil, *result.params], [*soil_start, *result.values],
+                        base=base))
+    best = min(fits, key=lambda f: f.chi2)
+    best.evaluations = result.evaluations + sum(f.evaluations for f in fits)
+    return best
 
 
 def _judge(job) -> RunCandidate:
