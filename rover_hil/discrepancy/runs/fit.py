@@ -21,7 +21,7 @@ finite-difference Jacobian at the optimum only where an interval is needed.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
+from dataclasses import asdict, dataclass, field
 
 import numpy as np
 
@@ -30,7 +30,7 @@ from protocol import MESSAGES
 from rover_hil.plant.effects import LIBRARY as ROVER_EFFECTS
 from rover_hil.wheel.model import WheelModel
 
-from ..parameters import SOIL_PARAMETERS, get_value, set_values
+from ..parameters import SOIL_PARAMETERS, FitParameter, get_value, set_values
 from .log import CHANNELS
 from .replay import Replay
 
@@ -48,33 +48,22 @@ EXTRA_EVALUATIONS = 12
 
 
 @dataclass(frozen=True)
-class Param:
-    """One free parameter: a soil parameter by name, or ``effect.parameter``."""
+class Param(FitParameter):
+    """A free parameter of a run fit: a soil parameter by name, or ``effect.parameter``,
+    with the value at which it is neutral (the start model's soil; an effect's default)
+    and, for an effect, which of its parameters it is."""
 
-    name: str
-    unit: str
-    lower: float
-    upper: float
-    neutral: float
-    log: bool = False
-    effect: str | None = None
-    index: int = 0  # of the effect's parameters
-
-    def to_internal(self, value):
-        return math.log(value) if self.log else float(value)
-
-    def from_internal(self, u):
-        return math.exp(u) if self.log else float(u)
+    neutral: float = 0.0
+    index: int = 0
 
 
 def soil_param(name: str, model: WheelModel) -> Param:
-    p = SOIL_PARAMETERS[name]
-    return Param(name, p.unit, p.lower, p.upper, get_value(model, name), p.log)
+    return Param(**asdict(SOIL_PARAMETERS[name]), neutral=get_value(model, name))
 
 
 def effect_params(effect_name: str) -> list[Param]:
     effect = ROVER_EFFECTS[effect_name]
-    return [Param(f"{effect_name}.{p.name}", p.unit, p.range[0], p.range[1], p.default,
+    return [Param(f"{effect_name}.{p.name}", p.unit, p.range[0], p.range[1], neutral=p.default,
                   effect=effect_name, index=k) for k, p in enumerate(effect.parameters)]
 
 

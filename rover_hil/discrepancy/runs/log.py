@@ -19,6 +19,7 @@ from pathlib import Path
 import numpy as np
 
 from protocol import CURRENT_FIELDS, OMEGA_FIELDS, ExternalVelocityFlags
+from rover_hil import checks
 
 from ..errors import DiscrepancyError
 
@@ -63,6 +64,7 @@ class RunLog:
 
 
 def _number(row: dict, column: str, where: str) -> float:
+    """The column's number in ``row``; NaN where it is blank (a message without it)."""
     text = row.get(column)
     if text in (None, ""):
         return math.nan
@@ -70,9 +72,7 @@ def _number(row: dict, column: str, where: str) -> float:
         value = float(text)
     except ValueError:
         raise DiscrepancyError(f"{where}: {column} {text!r} is not a number") from None
-    if not math.isfinite(value):
-        raise DiscrepancyError(f"{where}: {column} is {text}, not a finite number")
-    return value
+    return checks.number(value, f"{where}: {column}", DiscrepancyError)
 
 
 def read_run_log(path) -> RunLog:
