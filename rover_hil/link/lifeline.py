@@ -27,16 +27,26 @@ def die_with_parent(signum: int = signal.SIGTERM):
     parent = os.getpid()
 
     def preexec() -> None:
-        if not sys.platform.startswith("linux"):
-            return
-        import ctypes
-
-        libc = ctypes.CDLL(None, use_errno=True)
-        libc.prctl(_PR_SET_PDEATHSIG, int(signum), 0, 0, 0)
-        if os.getppid() != parent:  # the parent died before the request took effect
-            os.kill(os.getpid(), signum)
+        _tie(parent, signum)
 
     return preexec
+
+
+def tie_to_parent(signum: int = signal.SIGTERM) -> None:
+    """Called in a child process (a pool's worker, say): it gets ``signum`` when its parent
+    dies."""
+    _tie(os.getppid(), signum)
+
+
+def _tie(parent: int, signum: int) -> None:
+    if not sys.platform.startswith("linux"):
+        return
+    import ctypes
+
+    libc = ctypes.CDLL(None, use_errno=True)
+    libc.prctl(_PR_SET_PDEATHSIG, int(signum), 0, 0, 0)
+    if os.getppid() != parent:  # the parent died before the request took effect
+        os.kill(os.getpid(), signum)
 
 
 def process_start_ticks(pid: int) -> int | None:

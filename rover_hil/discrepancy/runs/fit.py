@@ -103,20 +103,33 @@ def predict(data: RunData, model: WheelModel, params: list[Param], values) -> li
     return [replay.run(m, rover_effects) for replay in data.replays]
 
 
-def residuals(data: RunData, predicted: list[dict], masks=None) -> dict[str, np.ndarray]:
-    """Raw residuals (replayed − measured) per channel over the masked samples of every
-    log, the accelerometer's nuisance offset removed, NaN where nothing was measured."""
-    masks = data.fit_masks if masks is None else masks
-    out: dict[str, list[np.ndarray]] = {c: [] for c in CHANNELS}
-    for replay, pred, mask, fitted in zip(data.replays, predicted, masks, data.fit_masks,
-                                          strict=True):
-        for c in CHANNELS:
+def offsets(data: RunData, predicted: list[dict]) -> list[dict[str, float]]:
+    """Per log, the accelerometer axes' nuisance offsets: the mean residual over the fitted
+    samples, clipped to ±``ACCEL_OFFSET_BOUND_M_S2``."""
+    out = []
+    for replay, pred, fitted in zip(data.replays, predicted, data.fit_masks, strict=True):
+        log_offsets = {}
+        for c in OFFSET_CHANNELS:
             r = pred[c] - replay.log.measured[c]
-            if c in OFFSET_CHANNELS:  # the offset from the fitted samples only
-                finite = np.isfinite(r) & fitted
-                if finite.any():
-                    r = r - float(np.clip(np.mean(r[finite]), -ACCEL_OFFSET_BOUND_M_S2,
-                                          ACCEL_OFFSET_BOUND_M_S2))
+            finite = np.isfinite(r) & fitted
+            log_offsets[c] = (float(np.clip(np.mean(r[finite]), -ACCEL_OFFSET_BOUND_M_S2,
+                                            ACCEL_OFFSET_BOUND_M_S2)) if finite.any() else 0.0)
+        out.append(log_offsets)
+    return out
+
+
+def residuals(data: RunData, predicted: list[dict], masks=None,
+              fixed_offsets=None) -> dict[str, np.ndarray]:
+    """Raw residuals (replayed − measured) per channel over the masked samples of every
+    log, the accelerometer's nuisance offsets removed (fitted, or ``fixed_offsets``), NaN
+    where nothing was measured."""
+    masks = data.fit_masks if masks is None else masks
+    nuisance = offsets(data, predicted) if fixed_offsets is None else fixed_offsets
+    out: dict[str, list[np.ndarray]] = {c: [] for c in CHANNELS}
+    for replay, pred, mask, log_offsets in zip(data.replays, predicted, masks, nuisance,
+                                               strict=True):
+        for c in CHANNELS:
+            r = pred[c] - replay.log.measured[c] - log_offsets.get(c, 0.0)
             out[c].append(np.where(mask, r, np.nan))
     return {c: np.concatenate(v) for c, v in out.items()}
 
@@ -210,10 +223,13 @@ def fit(data: RunData, model: WheelModel, params: list[Param], start: list[float
 
 
 def refresh_jacobian(data: RunData, model: WheelModel, result: RunFit) -> RunFit:
-    """The Jacobian at the optimum (for intervals): one replay per parameter."""
+    """The Jacobian at the optimum (for intervals): one replay per parameter, the nuisance
+    offsets held where the optimum has them (an accelerometer bias moves the reading, not
+    the offset a refit would move along with it)."""
     params = result.params
     u0 = np.array([p.to_internal(v) for p, v in zip(params, result.values, strict=True)])
-    r0 = weighted(data, result.raw)
+    held = offsets(data, result.predicted)
+    r0 = weighted(data, residuals(data, result.predicted, fixed_offsets=held))
     columns = []
     for k, p in enumerate(params):
         u = u0.copy()
@@ -221,13 +237,14 @@ def refresh_jacobian(data: RunData, model: WheelModel, result: RunFit) -> RunFit
         h = FD_STEP * (hi - lo) * (1.0 if u0[k] + FD_STEP * (hi - lo) <= hi else -1.0)
         u[k] += h
         values = [q.from_internal(x) for q, x in zip(params, u, strict=True)]
-        r = weighted(data, residuals(data, predict(data, model, params, values)))
+        r = weighted(data, residuals(data, predict(data, model, params, values),
+                                     fixed_offsets=held))
         columns.append((r - r0) / h)
     result.jacobian = np.column_stack(columns) if columns else result.jacobian
     result.evaluations += len(params)
     return result
 
 
-__all__ = ["ACCEL_OFFSET_BOUND_M_S2", "Param", "RunData", "RunFit", "chi2", "effect_params",
-           "effective_count", "fit", "noise_floor", "predict", "refresh_jacobian", "residuals",
-           "soil_param", "weighted"]
+__all__ = ["ACCEL_OFFSET_BOUND_M_S2", "OFFSET_CHANNELS", "Param", "RunData", "RunFit", "chi2",
+           "effect_params", "effective_count", "fit", "noise_floor", "offsets", "predict",
+           "refresh_jacobian", "residuals", "soil_param", "weighted"]

@@ -17,6 +17,7 @@ from rover_hil.plant.effects import LIBRARY as ROVER_EFFECTS
 from ..errors import DiscrepancyError
 from ..parameters import set_values
 from ..report import _fmt, jsonable
+from .candidates import held_out_raw
 from .fit import effective_count
 from .log import CHANNELS
 
@@ -34,9 +35,7 @@ def _rmse(data, raw) -> dict[str, float]:
 
 
 def _held_raw(result, fitted):
-    from .workflow import _held_out_raw
-
-    return _held_out_raw(result.data, result.held_out, fitted, result.start_model)
+    return held_out_raw(result.data, result.held_out, fitted, result.start_model)
 
 
 def final_model(result):

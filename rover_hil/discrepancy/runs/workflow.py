@@ -23,68 +23,46 @@ and show the gap shrink, with the acceptance rules of the single-wheel workflow
 
 from __future__ import annotations
 
-import math
 import time
 from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass, field, replace
 from multiprocessing import get_context
 
 import numpy as np
-from scipy.stats import chi2 as chi2_distribution
 
-from rover_hil.link.lifeline import die_with_parent
+from rover_hil.link.lifeline import tie_to_parent
 from rover_hil.plant.effects import LIBRARY as ROVER_EFFECTS
 from rover_hil.wheel.model import WheelModel
 
 from ..parameters import set_values
 from ..settings import Settings
 from . import diagnostics as D
+from .candidates import (
+    RunCandidate,
+    bic,
+    first_pass,
+    held_out_raw,
+    judge,
+    lack_of_fit,
+    refine,
+    with_soil,
+)
 from .fit import (
     RunData,
     RunFit,
-    effect_params,
-    effective_count,
     fit,
     predict,
-    refresh_jacobian,
     residuals,
     soil_param,
     weighted,
 )
+from .localise import detect, telling_apart
 from .log import CHANNELS
 from .replay import Replay
 
 RUN_SOIL_PARAMETERS = ("friction_angle_deg", "shear_deformation_m")
 HOLDOUT_FRACTION = 1.0 / 3.0
-MIN_HELD_OUT = 20  # held-out samples a gain is judged on
-FIRST_PASS = 5  # DFO-LS iterations of every effect alone, on the calibrated soil
 REFINED = 3  # how many of the best are then fitted with the soil
-
-
-@dataclass
-class RunCandidate:
-    name: str
-    fit: RunFit
-    delta_bic: float
-    explained: float
-    lack_of_fit_p: float
-    values: list[float]
-    ci: list[tuple[float, float]]
-    holdout_gain: dict
-    reasons: list[str] = field(default_factory=list)
-
-    @property
-    def accepted(self) -> bool:
-        return not self.reasons
-
-    def to_dict(self) -> dict:
-        effect = ROVER_EFFECTS[self.name]
-        return {"name": self.name, "parameters": [p.name for p in effect.parameters],
-                "units": [p.unit for p in effect.parameters], "values": self.values,
-                "ci": [list(c) for c in self.ci], "delta_bic": self.delta_bic,
-                "explained_fraction": self.explained, "lack_of_fit_p": self.lack_of_fit_p,
-                "holdout_gain": self.holdout_gain,
-                "accepted": self.accepted, "reasons": self.reasons}
 
 
 @dataclass
@@ -107,50 +85,6 @@ class RunResult:
     held_out_predictions: dict = field(default_factory=dict)  # "baseline"/"final" → per log
 
 
-def _lack_of_fit(data: RunData, result: RunFit) -> tuple[float, float]:
-    n = effective_count(data, result.raw)
-    dof = max(1.0, n - len(result.params))
-    return float(chi2_distribution.sf(result.chi2, dof)), dof
-
-
-def _bic(data: RunData, result: RunFit) -> float:
-    return result.chi2 + len(result.params) * math.log(max(2.0, effective_count(data, result.raw)))
-
-
-def _gain(data: RunData, base_raw: dict, final_raw: dict, se_factor: float) -> dict:
-    """Paired held-out gain: Σ (baseline residual² − final residual²)/σ² over the held-out
-    samples of every channel, and its standard error from the measurement noise. Both
-    models predict the same measurement, so with b = m_b + e and f = m_f + e the gain of a
-    sample is (m_b² − m_f² + 2·(b − f)·e)/σ²: its noise part has variance 4·(b − f)²/σ²,
-    known from the two predictions alone, and samples count by their effective number
-    (the noise's correlation). The gain passes when it exceeds ``se_factor`` of those
-    standard errors."""
-    gain = variance = 0.0
-    n = 0
-    for c in data.channels():
-        b, f = base_raw[c], final_raw[c]
-        ok = np.isfinite(b) & np.isfinite(f)
-        s2 = data.sigma[c] ** 2
-        gain += float(np.sum(b[ok] ** 2 - f[ok] ** 2)) / s2 * data.share[c]
-        variance += 4.0 * float(np.sum((b[ok] - f[ok]) ** 2)) / s2 * data.share[c]
-        n += int(ok.sum())
-    if n < MIN_HELD_OUT:
-        return {"chi2_gain": math.nan, "se": math.nan, "n": n, "passes": False}
-    se = math.sqrt(variance)
-    return {"chi2_gain": gain, "se": se, "n": n, "passes": bool(gain > 0 and gain > se_factor * se)}
-
-
-def _held_out_raw(data: RunData, held_out: RunData | None, fitted: RunFit,
-                  model: WheelModel) -> dict:
-    """Residuals on the held-out samples: the rest of each fitted log's replay, or the
-    held-out logs replayed with the fit's values."""
-    if held_out is None:
-        complement = [~m for m in data.fit_masks]
-        return residuals(data, fitted.predicted, complement)
-    predicted = predict(held_out, model, fitted.params, fitted.values)
-    return residuals(held_out, predicted)
-
-
 def run_log_discrepancy(replays: list[Replay], start_model: WheelModel,
                         held_out: list[Replay] | None = None,
                         settings: Settings | None = None, workers: int = 1) -> RunResult:
@@ -161,7 +95,7 @@ def run_log_discrepancy(replays: list[Replay], start_model: WheelModel,
         # The workers die with the fork server, which dies with this process, however it
         # ends: a killed analysis leaves no process behind.
         with ProcessPoolExecutor(workers, mp_context=get_context("forkserver"),
-                                 initializer=die_with_parent()) as pool:
+                                 initializer=tie_to_parent) as pool:
             return _run(replays, start_model, held_out, settings, pool.map)
     return _run(replays, start_model, held_out, settings, map)
 
@@ -198,7 +132,7 @@ def _run(replays, start_model, held_out, settings, mapper) -> RunResult:
     noise = _set_noise(data, held, baseline.raw, period_s, settings)
     baseline.chi2 = float(np.sum(weighted(data, baseline.raw) ** 2))
     timings["calibrate"] = time.perf_counter() - t_start
-    base_p, base_dof = _lack_of_fit(data, baseline)
+    base_p, base_dof = lack_of_fit(data, baseline)
     misfit = base_p < settings.detection_alpha
     excess = max(baseline.chi2 - base_dof, 0.0)
 
@@ -207,29 +141,28 @@ def _run(replays, start_model, held_out, settings, mapper) -> RunResult:
     timings["detect"] = time.perf_counter() - t_start
 
     # 4. Name: fit every effect with the soil; continue the most promising.
-    base_bic = _bic(data, baseline)
-    base_held = _held_out_raw(data, held, baseline, start_model)
+    base_bic = bic(data, baseline)
+    base_held = held_out_raw(data, held, baseline, start_model)
     quiet = replace(settings, progress=None)  # what goes to the workers
     settings.say(f"fitting {', '.join(library)}")
     calibrated = set_values(start_model, dict(zip(RUN_SOIL_PARAMETERS, baseline.values,
                                                   strict=True)))
-    first_pass = list(mapper(_first_pass, [(data, calibrated, baseline, name)
-                                           for name in library]))
+    fitted = list(mapper(first_pass, [(data, calibrated, baseline, name) for name in library]))
     timings["probe"] = time.perf_counter() - t_start
-    first_pass.sort(key=lambda item: item[1].chi2)
-    promising = [k for k, (_, result) in enumerate(first_pass[:REFINED])
-                 if base_bic - _bic(data, result) >= settings.accept_delta_bic]
+    fitted.sort(key=lambda item: item[1].chi2)
+    promising = [k for k, (_, result) in enumerate(fitted[:REFINED])
+                 if base_bic - bic(data, result) >= settings.accept_delta_bic]
     if promising:
-        settings.say(f"fitting {', '.join(first_pass[k][0] for k in promising)} with the soil")
-    refined = list(mapper(_refine, [(data, start_model, soil, baseline, first_pass[k][1])
-                                    for k in promising]))
+        settings.say(f"fitting {', '.join(fitted[k][0] for k in promising)} with the soil")
+    refined = list(mapper(refine, [(data, start_model, soil, baseline, fitted[k][1])
+                                   for k in promising]))
     # every candidate is judged as a fit with the soil
-    first_pass = [(name, refined[promising.index(k)] if k in promising
-                   else _with_soil(soil, baseline, result))
-                  for k, (name, result) in enumerate(first_pass)]
-    candidates = list(mapper(_judge, [(data, held, start_model, baseline, base_held, base_bic,
-                                       excess, base_p, name, result, len(soil), quiet)
-                                      for name, result in first_pass]))
+    fitted = [(name, refined[promising.index(k)] if k in promising
+               else with_soil(soil, baseline, result))
+              for k, (name, result) in enumerate(fitted)]
+    candidates = list(mapper(judge, [(data, held, start_model, baseline, base_held, base_bic,
+                                      excess, base_p, name, result, len(soil), quiet)
+                                     for name, result in fitted]))
     timings["name"] = time.perf_counter() - t_start
 
     # 5. Verdict.
@@ -237,7 +170,7 @@ def _run(replays, start_model, held_out, settings, mapper) -> RunResult:
     ambiguous = None
     if len(passing) >= 2 and passing[0].delta_bic - passing[1].delta_bic < settings.ambiguity_delta_bic:
         verdict, accepted, final = "ambiguous", [], baseline
-        ambiguous = _telling_apart(data, passing[0], passing[1])
+        ambiguous = telling_apart(data, passing[0], passing[1])
     elif passing:
         verdict, accepted, final = "named", passing[:1], passing[0].fit
     elif misfit:
@@ -279,136 +212,6 @@ def _set_noise(data: RunData, held: RunData | None, raw: dict, period_s: float,
     if held is not None:
         held.sigma, held.share = data.sigma, data.share
     return noise
-
-
-def _telling_apart(data: RunData, a: RunCandidate, b: RunCandidate) -> dict:
-    """Where two candidates that explain the logs equally well predict differently: the
-    channel and time window with the largest noise-weighted difference, which a run that
-    exercises it more would measure."""
-    best = (0.0, None, 0, None)
-    for k in range(len(data.replays)):
-        for c in data.channels():
-            z2 = ((a.fit.predicted[k][c] - b.fit.predicted[k][c]) / data.sigma[c]) ** 2
-            if float(z2.sum()) > best[0]:
-                best = (float(z2.sum()), c, k, z2)
-    total, channel, k, z2 = best
-    window = (D.worst_window(data.replays[k].log.time_s, z2) if channel is not None
-              else (math.nan, math.nan))
-    return {"between": [a.name, b.name], "channel": channel, "log": data.replays[k].log.path,
-            "window_s": list(window), "difference_chi2": total}
-
-
-def _first_pass(job) -> tuple[str, RunFit]:
-    """The effect alone on the calibrated soil: a cheap fit that ranks the candidates."""
-    data, calibrated, baseline, name = job
-    params = effect_params(name)
-    return name, fit(data, calibrated, params, [p.neutral for p in params], base=baseline,
-                     extra_evaluations=FIRST_PASS)
-
-
-def _with_soil(soil, baseline: RunFit, result: RunFit) -> RunFit:
-    """A first-pass fit as a fit of soil and effect, the soil where the baseline left it."""
-    return RunFit([*soil, *result.params], [*baseline.values, *result.values], result.chi2,
-                  result.raw, result.predicted, None, result.evaluations)
-
-
-def _refine(job) -> RunFit:
-    """The effect and the soil together, from the first pass's effect value, starting the
-    soil both where the calibration left it (which leaned it towards the missing effect)
-    and where the start model has it; the better fit."""
-    data, start_model, soil, baseline, result = job
-    starts = [list(baseline.values)]
-    if any(abs(p.to_internal(p.neutral) - p.to_internal(v)) > 1e-9
-           for p, v in zip(soil, baseline.values, strict=True)):
-        starts.append([p.neutral for p in soil])
-    fits = []
-    for soil_start in starts:
-        base = _with_soil(soil, baseline, result) if soil_start is starts[0] else None
-        fits.append(fit(data, start_model, [*soil, *result.params], [*soil_start, *result.values],
-                        base=base))
-    best = min(fits, key=lambda f: f.chi2)
-    best.evaluations = result.evaluations + sum(f.evaluations for f in fits)
-    return best
-
-
-def _judge(job) -> RunCandidate:
-    """The acceptance rules for one fitted candidate (module docstring, step 4)."""
-    (data, held, start_model, baseline, base_held, base_bic, excess, base_p, name, result,
-     n_soil, settings) = job
-    params = effect_params(name)
-    delta_bic = base_bic - _bic(data, result)
-    p_value, _ = _lack_of_fit(data, result)
-    explained = (baseline.chi2 - result.chi2) / excess if excess > 0 else 0.0
-    values = result.values[n_soil:]
-    reasons: list[str] = []
-    ci = [(math.nan, math.nan)] * len(params)
-    if delta_bic < settings.accept_delta_bic:
-        reasons.append(f"ΔBIC {delta_bic:.1f} < {settings.accept_delta_bic:g}")
-    else:
-        refresh_jacobian(data, start_model, result)
-        se = result.standard_errors()[n_soil:]
-        ci = [(v - 1.96 * s, v + 1.96 * s) for v, s in zip(values, se, strict=True)]
-        if not any(not lo <= p.neutral <= hi for p, (lo, hi) in zip(params, ci, strict=True)):
-            reasons.append("its 95 % interval includes the neutral value")
-        for p, v in zip(params, values, strict=True):
-            # at a bound that is not where the parameter is absent (a secondary parameter
-            # at its neutral bound only says that part of the effect is not there)
-            near = 1e-3 * (p.upper - p.lower)
-            pressed = [bound for bound in (p.lower, p.upper)
-                       if abs(v - bound) < near and abs(bound - p.neutral) >= near]
-            if pressed:
-                reasons.append(f"{p.name} pressed against its range [{p.lower:g}, {p.upper:g}]")
-        if explained < settings.min_explained_fraction and p_value < settings.detection_alpha:
-            reasons.append(f"explains {100 * explained:.0f} % of the excess misfit and "
-                           f"leaves misfit the test detects")
-    gain = _gain(held or data, base_held, _held_out_raw(data, held, result, start_model),
-                 settings.holdout_gain_se)
-    if not reasons and not gain["passes"]:
-        reasons.append("the held-out error does not fall beyond its spread")
-    return RunCandidate(name, result, delta_bic, explained, p_value, values, ci, gain, reasons)
-
-
-def detect(data: RunData, result: RunFit, p_value: float, dof: float) -> dict:
-    """Lack of fit, autocorrelation and cross-correlation per channel, localisation."""
-    per_channel, offset = {}, 0
-    segment_chi2: dict[str, list[float]] = {}  # label → [χ², samples] (per channel)
-    score_by_log = []
-    for replay in data.replays:
-        n = replay.log.time_s.size
-        period = float(np.median(np.diff(replay.log.time_s)))
-        u = replay.log.duty.mean(axis=1)
-        x = np.concatenate(([0.0], np.cumsum(0.5 * (result.predicted[len(score_by_log)]
-                            ["external_velocity_m_s"][1:] + result.predicted[len(score_by_log)]
-                            ["external_velocity_m_s"][:-1]) * np.diff(replay.log.time_s))))
-        labels = D.segments(replay.terrain, x)
-        score = np.zeros(n)
-        channels = max(1, len(data.channels()))
-        for c in data.channels():
-            r = result.raw[c][offset:offset + n]
-            z2 = np.where(np.isfinite(r), (r / data.sigma[c]) ** 2, 0.0)
-            score += z2
-            entry = per_channel.setdefault(c, {"chi2_per_sample": 0.0, "n": 0})
-            entry["chi2_per_sample"] += float(z2.sum())
-            entry["n"] += int(np.isfinite(r).sum())
-            entry.setdefault("autocorrelation", D.autocorrelation(r, period))
-            entry.setdefault("cross_correlation", D.cross_correlation(r, u, period))
-            for label in ("flat", "slope", "hump"):
-                sel = (labels == label) & np.isfinite(r)
-                if sel.any():
-                    total = segment_chi2.setdefault(label, [0.0, 0.0])
-                    total[0] += float(z2[sel].sum()) / channels
-                    total[1] += float(sel.sum()) / channels
-        score_by_log.append((replay.log.time_s, score / channels))
-        offset += n
-    for entry in per_channel.values():
-        entry["chi2_per_sample"] /= max(1, entry["n"])
-    segments = {label: {"chi2_per_sample": chi2 / max(1.0, count), "samples": int(count)}
-                for label, (chi2, count) in segment_chi2.items()}
-    windows = [D.worst_window(t, s) for t, s in score_by_log]
-    flagged = sorted(per_channel, key=lambda c: -per_channel[c]["chi2_per_sample"])
-    return {"lack_of_fit": {"chi2": result.chi2, "dof": dof, "p_value": p_value},
-            "channels": per_channel, "segments": segments, "windows_s": windows,
-            "flagged": [c for c in flagged if per_channel[c]["chi2_per_sample"] > 2.0]}
 
 
 __all__ = ["HOLDOUT_FRACTION", "RUN_SOIL_PARAMETERS", "RunCandidate", "RunResult",

@@ -1,0 +1,202 @@
+"""The candidates of the run-log workflow: each rover effect fitted, and judged by the
+acceptance rules of `rover_hil.discrepancy.runs.workflow` (its docstring states them).
+
+The jobs (`first_pass`, `refine`, `judge`) take one tuple each, so that the workflow can
+map them over the library in worker processes as well as in its own."""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+from scipy.stats import chi2 as chi2_distribution
+
+from rover_hil.plant.effects import LIBRARY as ROVER_EFFECTS
+from rover_hil.wheel.model import WheelModel
+
+from .fit import (
+    ACCEL_OFFSET_BOUND_M_S2,
+    RunData,
+    RunFit,
+    effect_params,
+    effective_count,
+    fit,
+    offsets,
+    predict,
+    refresh_jacobian,
+    residuals,
+    weighted,
+)
+
+MIN_HELD_OUT = 20  # held-out samples a gain is judged on
+FIRST_PASS = 5  # DFO-LS iterations of every effect alone, on the calibrated soil
+
+
+@dataclass
+class RunCandidate:
+    name: str
+    fit: RunFit
+    delta_bic: float
+    explained: float
+    lack_of_fit_p: float
+    values: list[float]
+    ci: list[tuple[float, float]]
+    holdout_gain: dict
+    reasons: list[str] = field(default_factory=list)
+
+    @property
+    def accepted(self) -> bool:
+        return not self.reasons
+
+    def to_dict(self) -> dict:
+        effect = ROVER_EFFECTS[self.name]
+        return {"name": self.name, "parameters": [p.name for p in effect.parameters],
+                "units": [p.unit for p in effect.parameters], "values": self.values,
+                "ci": [list(c) for c in self.ci], "delta_bic": self.delta_bic,
+                "explained_fraction": self.explained, "lack_of_fit_p": self.lack_of_fit_p,
+                "holdout_gain": self.holdout_gain,
+                "accepted": self.accepted, "reasons": self.reasons}
+
+
+def lack_of_fit(data: RunData, result: RunFit) -> tuple[float, float]:
+    n = effective_count(data, result.raw)
+    dof = max(1.0, n - len(result.params))
+    return float(chi2_distribution.sf(result.chi2, dof)), dof
+
+
+def bic(data: RunData, result: RunFit) -> float:
+    return result.chi2 + len(result.params) * math.log(max(2.0, effective_count(data, result.raw)))
+
+
+def held_out_gain(data: RunData, base_raw: dict, final_raw: dict, se_factor: float) -> dict:
+    """Paired held-out gain: Σ (baseline residual² − final residual²)/σ² over the held-out
+    samples of every channel, and its standard error from the measurement noise. Both
+    models predict the same measurement, so with b = m_b + e and f = m_f + e the gain of a
+    sample is (m_b² − m_f² + 2·(b − f)·e)/σ²: its noise part has variance 4·(b − f)²/σ²,
+    known from the two predictions alone, and samples count by their effective number
+    (the noise's correlation). The gain passes when it exceeds ``se_factor`` of those
+    standard errors."""
+    gain = variance = 0.0
+    n = 0
+    for c in data.channels():
+        b, f = base_raw[c], final_raw[c]
+        ok = np.isfinite(b) & np.isfinite(f)
+        s2 = data.sigma[c] ** 2
+        gain += float(np.sum(b[ok] ** 2 - f[ok] ** 2)) / s2 * data.share[c]
+        variance += 4.0 * float(np.sum((b[ok] - f[ok]) ** 2)) / s2 * data.share[c]
+        n += int(ok.sum())
+    if n < MIN_HELD_OUT:
+        return {"chi2_gain": math.nan, "se": math.nan, "n": n, "passes": False}
+    se = math.sqrt(variance)
+    return {"chi2_gain": gain, "se": se, "n": n, "passes": bool(gain > 0 and gain > se_factor * se)}
+
+
+def held_out_raw(data: RunData, held_out: RunData | None, fitted: RunFit,
+                  model: WheelModel) -> dict:
+    """Residuals on the held-out samples: the rest of each fitted log's replay, or the
+    held-out logs replayed with the fit's values."""
+    if held_out is None:
+        complement = [~m for m in data.fit_masks]
+        return residuals(data, fitted.predicted, complement)
+    predicted = predict(held_out, model, fitted.params, fitted.values)
+    return residuals(held_out, predicted)
+
+
+def first_pass(job) -> tuple[str, RunFit]:
+    """The effect alone on the calibrated soil: a cheap fit that ranks the candidates."""
+    data, calibrated, baseline, name = job
+    params = effect_params(name)
+    return name, fit(data, calibrated, params, [p.neutral for p in params], base=baseline,
+                     extra_evaluations=FIRST_PASS)
+
+
+def with_soil(soil, baseline: RunFit, result: RunFit) -> RunFit:
+    """A first-pass fit as a fit of soil and effect, the soil where the baseline left it."""
+    return RunFit([*soil, *result.params], [*baseline.values, *result.values], result.chi2,
+                  result.raw, result.predicted, None, result.evaluations)
+
+
+def refine(job) -> RunFit:
+    """The effect and the soil together, from the first pass's effect value, starting the
+    soil both where the calibration left it (which leaned it towards the missing effect)
+    and where the start model has it; the better fit."""
+    data, start_model, soil, baseline, result = job
+    starts = [list(baseline.values)]
+    if any(abs(p.to_internal(p.neutral) - p.to_internal(v)) > 1e-9
+           for p, v in zip(soil, baseline.values, strict=True)):
+        starts.append([p.neutral for p in soil])
+    fits = []
+    for soil_start in starts:
+        base = with_soil(soil, baseline, result) if soil_start is starts[0] else None
+        fits.append(fit(data, start_model, [*soil, *result.params], [*soil_start, *result.values],
+                        base=base))
+    best = min(fits, key=lambda f: f.chi2)
+    best.evaluations = result.evaluations + sum(f.evaluations for f in fits)
+    return best
+
+
+def least_bias(data: RunData, start_model: WheelModel, result: RunFit) -> RunFit:
+    """``result`` with its accelerometer bias (``imu_bias``) at the least value that
+    explains the logs as well: between the bias and the bounded nuisance offset only their
+    sum is measured, so any bias that leaves the offset within its bound fits the same. The
+    least one is what the power-up bias cannot explain. One replay if it moves."""
+    names = [p.name for p in result.params]
+    if "imu_bias.accel_x_bias_m_s2" not in names:
+        return result
+    k = names.index("imu_bias.accel_x_bias_m_s2")
+    total = result.values[k] + float(np.mean([o["accel_x_m_s2"]
+                                              for o in offsets(data, result.predicted)]))
+    least = total - float(np.clip(total, -ACCEL_OFFSET_BOUND_M_S2, ACCEL_OFFSET_BOUND_M_S2))
+    if abs(least - result.values[k]) < 1e-9:
+        return result
+    values = list(result.values)
+    values[k] = least
+    predicted = predict(data, start_model, result.params, values)
+    raw = residuals(data, predicted)
+    chi2 = float(np.sum(weighted(data, raw) ** 2))
+    if chi2 > result.chi2 * (1.0 + 1e-6) + 1e-6:  # the offsets of the logs disagree
+        return result
+    return RunFit(result.params, values, chi2, raw, predicted, None, result.evaluations + 1)
+
+
+def judge(job) -> RunCandidate:
+    """The acceptance rules for one fitted candidate (module docstring, step 4)."""
+    (data, held, start_model, baseline, base_held, base_bic, excess, base_p, name, result,
+     n_soil, settings) = job
+    result = least_bias(data, start_model, result)
+    params = effect_params(name)
+    delta_bic = base_bic - bic(data, result)
+    p_value, _ = lack_of_fit(data, result)
+    explained = (baseline.chi2 - result.chi2) / excess if excess > 0 else 0.0
+    values = result.values[n_soil:]
+    reasons: list[str] = []
+    ci = [(math.nan, math.nan)] * len(params)
+    if delta_bic < settings.accept_delta_bic:
+        reasons.append(f"ΔBIC {delta_bic:.1f} < {settings.accept_delta_bic:g}")
+    else:
+        refresh_jacobian(data, start_model, result)
+        se = result.standard_errors()[n_soil:]
+        ci = [(v - 1.96 * s, v + 1.96 * s) for v, s in zip(values, se, strict=True)]
+        if not any(not lo <= p.neutral <= hi for p, (lo, hi) in zip(params, ci, strict=True)):
+            reasons.append("its 95 % interval includes the neutral value")
+        for p, v in zip(params, values, strict=True):
+            # at a bound that is not where the parameter is absent (a secondary parameter
+            # at its neutral bound only says that part of the effect is not there)
+            near = 1e-3 * (p.upper - p.lower)
+            pressed = [bound for bound in (p.lower, p.upper)
+                       if abs(v - bound) < near and abs(bound - p.neutral) >= near]
+            if pressed:
+                reasons.append(f"{p.name} pressed against its range [{p.lower:g}, {p.upper:g}]")
+        if explained < settings.min_explained_fraction and p_value < settings.detection_alpha:
+            reasons.append(f"explains {100 * explained:.0f} % of the excess misfit and "
+                           f"leaves misfit the test detects")
+    gain = held_out_gain(held or data, base_held, held_out_raw(data, held, result, start_model),
+                 settings.holdout_gain_se)
+    if not reasons and not gain["passes"]:
+        reasons.append("the held-out error does not fall beyond its spread")
+    return RunCandidate(name, result, delta_bic, explained, p_value, values, ci, gain, reasons)
+
+
+__all__ = ["FIRST_PASS", "MIN_HELD_OUT", "RunCandidate", "bic", "first_pass", "held_out_gain",
+           "held_out_raw", "judge", "lack_of_fit", "least_bias", "refine", "with_soil"]
