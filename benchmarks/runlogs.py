@@ -1,15 +1,15 @@
 """Benchmark and self-test of the discrepancy workflow on whole run logs.
 
-    python benchmarks/runlogs.py [--seconds S] [--json]
+    python benchmarks/runlogs.py [--seconds S] [--workers W] [--json]
     python benchmarks/runlogs.py --selftest [--seeds N] [--duration S] [--workers W]
         [--effect NAME ...] [--json]
 
 Without ``--selftest``: records one log of S seconds of board time (default 120) through
 the real harness (boards and plant in one process, the station with its slip controller
 in this one, over a pty, lockstep) on the fig12 terrain with motor friction hidden, then
-times ``run_log_discrepancy`` on it and prints the time per simulated second of log, with
-the cost of one open-loop replay of the same log measured in the same process (the
-workflow's time in replays).
+times ``run_log_discrepancy`` on it with one worker and with W (default 2) and prints the
+time per simulated second of log, with the cost of one open-loop replay of the same log
+measured in the same process (the workflow's time in replays).
 
 With ``--selftest``: for every rover effect (at the value in ``HIDDEN``), a clean run and
 one outside the library (a 40 % torque loss on one wheel), N seeds each, it records a log
@@ -108,7 +108,7 @@ def selftest(seeds: int, duration_s: float, workers: int, cases: list[str]) -> d
             "wall_s": time.perf_counter() - t0, "duration_s": duration_s, "seeds": seeds}
 
 
-def timing(seconds: float) -> dict:
+def timing(seconds: float, workers: int) -> dict:
     with tempfile.TemporaryDirectory() as tmp:
         log = record(Path(tmp), 1, seconds, [("motor_friction", HIDDEN["motor_friction"])])
         replay = Replay(read_run_log(log), load_scenario(SCENARIO).terrain)
@@ -116,14 +116,16 @@ def timing(seconds: float) -> dict:
         t0 = time.perf_counter()
         replay.run(None)
         one = time.perf_counter() - t0
-        t0 = time.perf_counter()
-        result = run_log_discrepancy([replay], WheelModel())
-        total = time.perf_counter() - t0
+        runs = {}
+        for n in sorted({1, workers}):
+            t0 = time.perf_counter()
+            result = run_log_discrepancy([replay], WheelModel(), workers=n)
+            runs[n] = {"analysis_s": time.perf_counter() - t0, "verdict": result.verdict,
+                       "named": [c.name for c in result.accepted], "timings_s": result.timings}
     simulated = replay.log.duration_s
-    return {"log_s": simulated, "replay_s": one, "analysis_s": total,
-            "analysis_per_simulated_s": total / simulated, "replay_per_simulated_s": one / simulated,
-            "replays": total / one, "verdict": result.verdict,
-            "named": [c.name for c in result.accepted], "timings_s": result.timings,
+    return {"log_s": simulated, "replay_s": one, "replay_per_simulated_s": one / simulated,
+            "workers": {n: {**r, "analysis_per_simulated_s": r["analysis_s"] / simulated,
+                            "replays": r["analysis_s"] / one} for n, r in runs.items()},
             "machine": f"{platform.machine()}, {os.cpu_count()} cores"}
 
 
@@ -151,17 +153,17 @@ def main() -> None:
                   + f" | {out['right'][case]:.0%}")
         print(f"{len(out['rows'])} logs of {args.duration:g} s in {out['wall_s']:.0f} s wall")
         return
-    out = timing(args.seconds)
+    out = timing(args.seconds, args.workers)
     if args.json:
         print(json.dumps(out, indent=1))
         return
     print(f"log of {out['log_s']:.0f} s simulated, {out['machine']}")
     print(f"  one open-loop replay   {out['replay_s']:7.2f} s  "
           f"({1000 * out['replay_per_simulated_s']:.1f} ms per simulated second)")
-    print(f"  whole workflow         {out['analysis_s']:7.2f} s  "
-          f"({out['analysis_per_simulated_s']:.3f} s per simulated second, "
-          f"{out['replays']:.0f}× one replay)")
-    print(f"  verdict {out['verdict']} {out['named']}")
+    for n, r in out["workers"].items():
+        print(f"  workflow, {n} worker{'s' if n > 1 else ' '}  {r['analysis_s']:7.2f} s  "
+              f"({r['analysis_per_simulated_s']:.3f} s per simulated second, "
+              f"{r['replays']:.0f}× one replay): {r['verdict']} {r['named']}")
 
 
 if __name__ == "__main__":

@@ -7,6 +7,9 @@ pids that still name the process that wrote them.
   emulator its plant. SIGTERM, so that the child ends cleanly (an emulator stops its
   plant, a plant flushes its truth log). Elsewhere than Linux it does nothing: the plant
   still ends on the end of file of its stdin.
+- `die_with` is for a process whose parent is not the one it must end with (a worker
+  that a multiprocessing fork server forked): a thread waits on the other's pid file
+  descriptor and signals this process when it ends.
 - `process_start_ticks` is when a process started (``/proc/PID/stat``, clock ticks since
   boot): a pid and its start time name one process for ever, where a pid alone may be
   reused once its process is gone.
@@ -15,6 +18,7 @@ pids that still name the process that wrote them.
 from __future__ import annotations
 
 import os
+import select
 import signal
 import sys
 from pathlib import Path
@@ -32,10 +36,23 @@ def die_with_parent(signum: int = signal.SIGTERM):
     return preexec
 
 
-def tie_to_parent(signum: int = signal.SIGTERM) -> None:
-    """Called in a child process (a pool's worker, say): it gets ``signum`` when its parent
-    dies."""
-    _tie(os.getppid(), signum)
+def die_with(pid: int, signum: int = signal.SIGTERM) -> None:
+    """Called in a process that ``pid`` did not start itself, such as a worker that a
+    multiprocessing fork server forked for it: this process gets ``signum`` when ``pid``
+    ends. A thread waits in the kernel on the pid's file descriptor (Linux ≥ 5.3); where
+    there is none, nothing is done."""
+    import threading
+
+    try:
+        fd = os.pidfd_open(pid)
+    except (AttributeError, OSError):
+        return
+
+    def wait() -> None:
+        select.select([fd], [], [])
+        os.kill(os.getpid(), signum)
+
+    threading.Thread(target=wait, name=f"die-with-{pid}", daemon=True).start()
 
 
 def _tie(parent: int, signum: int) -> None:
@@ -76,4 +93,4 @@ def process_gone(pid: int) -> bool:
         return True
 
 
-__all__ = ["die_with_parent", "process_gone", "process_start_ticks"]
+__all__ = ["die_with", "die_with_parent", "process_gone", "process_start_ticks"]

@@ -6,6 +6,8 @@ loop, over a pty in lockstep; then `rover-hil discrepancy LOG --kind run` as a u
 from __future__ import annotations
 
 import json
+import subprocess
+from pathlib import Path
 
 import pytest
 
@@ -15,9 +17,9 @@ from rover_hil.discrepancy.runs.workflow import run_log_discrepancy
 from rover_hil.host.control import make_controller
 from rover_hil.plant.build import model_rover_effects
 from rover_hil.scenarios import ScenarioError, load_scenario, scenario_from_toml
-from rover_hil.scenarios.run import run_scenario, start_emulator, stop_emulator
+from rover_hil.scenarios.run import process_gone, run_scenario, start_emulator, stop_emulator
 from rover_hil.wheel.model import WheelModel
-from tests.harness import one_sentence_error, run_cli
+from tests.harness import CLI, one_sentence_error, run_cli, wait_until
 
 SCENARIO = """
 name = "{name}"
@@ -135,3 +137,36 @@ def test_a_log_that_is_not_a_run_log_is_one_sentence(tmp_path):
     path.write_text("slip,load_N,drawbar_pull_N\n0.1,20,3\n")
     one_sentence_error(run_cli("discrepancy", str(path), "--kind", "run", "--terrain", "flat",
                                "--out", str(tmp_path / "o")), "not a run log")
+
+
+def _descendants(pid: int) -> set[int]:
+    children: dict[int, list[int]] = {}
+    for stat in Path("/proc").glob("[0-9]*/stat"):
+        try:
+            fields = stat.read_text().rsplit(")", 1)[1].split()
+        except OSError:
+            continue
+        children.setdefault(int(fields[1]), []).append(int(stat.parent.name))
+    found, todo = set(), [pid]
+    while todo:
+        for child in children.get(todo.pop(), []):
+            found.add(child)
+            todo.append(child)
+    return found
+
+
+@pytest.mark.skipif(not Path("/proc").is_dir(), reason="reads /proc")
+def test_a_killed_analysis_leaves_no_worker_behind(logs, tmp_path):
+    process = subprocess.Popen([*CLI, "discrepancy", str(logs["clean"]), "--kind", "run",
+                                "--terrain", "fig12", "--out", str(tmp_path / "out"), "--quiet",
+                                "--workers", "2"], stdout=subprocess.DEVNULL,
+                               stderr=subprocess.DEVNULL, stdin=subprocess.DEVNULL)
+    try:
+        wait_until(lambda: len(_descendants(process.pid)) >= 3, 120.0,
+                   "the fork server and its two workers")
+        workers = _descendants(process.pid)
+    finally:
+        process.kill()
+        process.wait()
+    wait_until(lambda: all(process_gone(pid) for pid in workers), 30.0,
+               "the workers to end with the analysis")

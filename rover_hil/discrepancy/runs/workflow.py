@@ -23,6 +23,7 @@ and show the gap shrink, with the acceptance rules of the single-wheel workflow
 
 from __future__ import annotations
 
+import os
 import time
 from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass, field, replace
@@ -30,7 +31,7 @@ from multiprocessing import get_context
 
 import numpy as np
 
-from rover_hil.link.lifeline import tie_to_parent
+from rover_hil.link.lifeline import die_with
 from rover_hil.plant.effects import LIBRARY as ROVER_EFFECTS
 from rover_hil.wheel.model import WheelModel
 
@@ -92,10 +93,10 @@ def run_log_discrepancy(replays: list[Replay], start_model: WheelModel,
     candidates in that many processes at once (the result is the same)."""
     settings = settings or Settings()
     if workers > 1:
-        # The workers die with the fork server, which dies with this process, however it
-        # ends: a killed analysis leaves no process behind.
+        # The workers die with this process, however it ends, and the fork server with its
+        # last worker: a killed analysis leaves no process behind.
         with ProcessPoolExecutor(workers, mp_context=get_context("forkserver"),
-                                 initializer=tie_to_parent) as pool:
+                                 initializer=die_with, initargs=(os.getpid(),)) as pool:
             return _run(replays, start_model, held_out, settings, pool.map)
     return _run(replays, start_model, held_out, settings, map)
 
