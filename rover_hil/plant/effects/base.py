@@ -74,8 +74,10 @@ class RoverEffect:
         given = tuple(given)
         if not 1 <= len(given) <= len(self.parameters):
             names = ", ".join(p.name for p in self.parameters)
-            raise RoverEffectError(f"effect {self.name} takes 1 to {len(self.parameters)} "
-                                   f"values ({names}), got {len(given)}")
+            count = ("1 value" if len(self.parameters) == 1
+                     else f"1 to {len(self.parameters)} values")
+            raise RoverEffectError(f"effect {self.name} takes {count} ({names}), "
+                                   f"got {len(given)}")
         values = [p.check(self.name, v) for p, v in zip(self.parameters, given, strict=False)]
         return (*values, *self.defaults[len(values):])
 
