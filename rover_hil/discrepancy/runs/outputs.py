@@ -18,7 +18,7 @@ from ..errors import DiscrepancyError
 from ..parameters import set_values
 from ..report import _fmt, jsonable
 from .candidates import held_out_raw
-from .fit import effective_count
+from .fit import effective_count, offsets, residuals
 from .log import CHANNELS
 
 PLOTTED = ("external_velocity_m_s", "omega_fl_rad_s", "current_fl_a", "accel_x_m_s2",
@@ -141,21 +141,28 @@ def _plot(result, out_dir: Path) -> dict[str, str]:
 
     files = {}
     offset = 0
-    for k, replay in enumerate(result.data.replays):
+    data = result.data
+    everywhere = [np.ones_like(m) for m in data.fit_masks]
+    shown = {}  # fit → (residuals over whole logs, the nuisance offsets)
+    for fit in (result.baseline, result.final):
+        shown[id(fit)] = (residuals(data, fit.predicted, everywhere),
+                          offsets(data, fit.predicted))
+    for k, replay in enumerate(data.replays):
         log, n = replay.log, replay.log.time_s.size
         t = log.time_s
         window = result.detection["windows_s"][k]
         fig, axes = plt.subplots(len(PLOTTED), 2, figsize=(12, 2.2 * len(PLOTTED)), sharex=True)
         for row, c in enumerate(PLOTTED):
             ax, ax_r = axes[row]
-            base = result.baseline.predicted[k][c]
-            final = result.final.predicted[k][c]
             ax.plot(t, log.measured[c], ".", ms=1.5, color="0.5", label="measured")
-            ax.plot(t, base, color="tab:blue", lw=1, label="baseline")
-            ax.plot(t, final, color="tab:red", lw=1, ls="--", label="final")
+            for fit, color, style, label in ((result.baseline, "tab:blue", "-", "baseline"),
+                                             (result.final, "tab:red", "--", "final")):
+                raw, nuisance = shown[id(fit)]
+                # as the sensor would read it: with the offset the fit gave the sensor
+                ax.plot(t, fit.predicted[k][c] - nuisance[k].get(c, 0.0), color=color, lw=1,
+                        ls=style, label=label)
+                ax_r.plot(t, raw[c][offset:offset + n], color=color, lw=0.8)
             ax.set_ylabel(c, fontsize=8)
-            ax_r.plot(t, result.baseline.raw[c][offset:offset + n], color="tab:blue", lw=0.8)
-            ax_r.plot(t, result.final.raw[c][offset:offset + n], color="tab:red", lw=0.8)
             ax_r.axhline(0, color="k", lw=0.5)
             ax_r.set_ylabel("residual", fontsize=8)
             for a in (ax, ax_r):
