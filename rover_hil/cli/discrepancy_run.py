@@ -9,12 +9,12 @@ import click
 
 from rover_hil.discrepancy.errors import DiscrepancyError
 from rover_hil.discrepancy.report import check_out_dir, jsonable
+from rover_hil.discrepancy.runs.fit import candidate_names
 from rover_hil.discrepancy.runs.log import read_run_log
 from rover_hil.discrepancy.runs.outputs import headline, write_run_outputs
 from rover_hil.discrepancy.runs.replay import Replay
 from rover_hil.discrepancy.runs.workflow import run_log_discrepancy
 from rover_hil.discrepancy.settings import Settings
-from rover_hil.plant.effects import LIBRARY as ROVER_EFFECTS
 from rover_hil.plant.terrain import TerrainError
 from rover_hil.scenarios import resolve_terrain
 from rover_hil.wheel.errors import WheelModelError
@@ -44,9 +44,9 @@ def analyse_runs(logs: tuple[Path, ...], terrains: tuple[str, ...], holdout_logs
                  params_name: str | None, library, noise: dict, out_dir: Path, force: bool,
                  plots: bool, as_json: bool, quiet: bool, workers: int = 1) -> None:
     for name in library or ():
-        if name not in ROVER_EFFECTS:
-            raise click.BadParameter(f"unknown rover effect '{name}'; known: "
-                                     f"{', '.join(ROVER_EFFECTS)}", param_hint="--effects")
+        if name not in candidate_names():
+            raise click.BadParameter(f"unknown effect '{name}' for a run log; known: "
+                                     f"{', '.join(candidate_names())}", param_hint="--effects")
     specs = _terrains(terrains, len(logs) + len(holdout_logs))
     try:
         check_out_dir(out_dir, force=force)

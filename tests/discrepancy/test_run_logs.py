@@ -17,7 +17,13 @@ from rover_hil.discrepancy.runs.workflow import run_log_discrepancy
 from rover_hil.host.control import make_controller
 from rover_hil.plant.build import model_rover_effects
 from rover_hil.scenarios import ScenarioError, load_scenario, scenario_from_toml
-from rover_hil.scenarios.run import process_gone, run_scenario, start_emulator, stop_emulator
+from rover_hil.scenarios.run import (
+    process_gone,
+    run_scenario,
+    start_emulator,
+    stop_emulator,
+    with_hidden,
+)
 from rover_hil.wheel.model import WheelModel
 from tests.harness import CLI, one_sentence_error, run_cli, wait_until
 
@@ -170,3 +176,18 @@ def test_a_killed_analysis_leaves_no_worker_behind(logs, tmp_path):
         process.wait()
     wait_until(lambda: all(process_gone(pid) for pid in workers), 30.0,
                "the workers to end with the analysis")
+
+
+def test_a_wheel_effect_of_the_single_wheel_library_can_be_named_on_a_run(tmp_path):
+    model = tmp_path / "grouser.json"
+    WheelModel().with_effect("grouser", 0.015).save(model)
+    scenario = with_hidden(load_scenario("fig12"), tmp_path, duration_s=8.0)
+    run_scenario(tmp_path / "run", scenario, make_controller("slip", scenario.slip), seed=5,
+                 model=str(model))
+    summary = _analyse(tmp_path / "run" / "link.csv", tmp_path / "out", "--effects",
+                       "grouser,motor_friction,unmodelled_slope")
+    assert [e["name"] for e in summary["effects"]] == ["grouser"], summary["candidates"]
+    assert summary["effects"][0]["value"] == pytest.approx(0.015, rel=0.1)
+    written = json.loads((tmp_path / "out" / "model.json").read_text())
+    assert [e["name"] for e in written["effects"]] == ["grouser"]
+    assert written["rover_effects"] == []

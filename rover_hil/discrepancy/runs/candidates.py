@@ -12,7 +12,6 @@ from dataclasses import dataclass, field
 import numpy as np
 from scipy.stats import chi2 as chi2_distribution
 
-from rover_hil.plant.effects import LIBRARY as ROVER_EFFECTS
 from rover_hil.wheel.model import WheelModel
 
 from .fit import (
@@ -50,9 +49,9 @@ class RunCandidate:
         return not self.reasons
 
     def to_dict(self) -> dict:
-        effect = ROVER_EFFECTS[self.name]
-        return {"name": self.name, "parameters": [p.name for p in effect.parameters],
-                "units": [p.unit for p in effect.parameters], "values": self.values,
+        params = effect_params(self.name)
+        return {"name": self.name, "parameters": [p.name.split(".", 1)[1] for p in params],
+                "units": [p.unit for p in params], "values": self.values,
                 "ci": [list(c) for c in self.ci], "delta_bic": self.delta_bic,
                 "explained_fraction": self.explained, "lack_of_fit_p": self.lack_of_fit_p,
                 "holdout_gain": self.holdout_gain,

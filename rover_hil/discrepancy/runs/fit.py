@@ -28,6 +28,8 @@ import numpy as np
 from firmware_sim.config import SensorConfig
 from protocol import MESSAGES
 from rover_hil.plant.effects import LIBRARY as ROVER_EFFECTS
+from rover_hil.wheel.effects import LIBRARY as WHEEL_EFFECTS
+from rover_hil.wheel.effects import PHYSICAL_EFFECTS
 from rover_hil.wheel.model import WheelModel
 
 from ..parameters import SOIL_PARAMETERS, FitParameter, get_value, set_values
@@ -62,9 +64,23 @@ def soil_param(name: str, model: WheelModel) -> Param:
 
 
 def effect_params(effect_name: str) -> list[Param]:
-    effect = ROVER_EFFECTS[effect_name]
-    return [Param(f"{effect_name}.{p.name}", p.unit, p.range[0], p.range[1], neutral=p.default,
-                  effect=effect_name, index=k) for k, p in enumerate(effect.parameters)]
+    """The free parameters of a candidate: a rover effect's (`rover_hil.plant.effects`), or
+    the main parameter of a physical wheel effect (`rover_hil.wheel.effects`, the
+    single-wheel library's soil and wheel effects, which the plant runs through the wheel
+    model)."""
+    if effect_name in ROVER_EFFECTS:
+        effect = ROVER_EFFECTS[effect_name]
+        return [Param(f"{effect_name}.{p.name}", p.unit, p.range[0], p.range[1],
+                      neutral=p.default, effect=effect_name, index=k)
+                for k, p in enumerate(effect.parameters)]
+    effect = WHEEL_EFFECTS[effect_name]
+    return [Param(f"{effect_name}.{effect.parameter}", effect.unit, *effect.range,
+                  neutral=effect.default, effect=effect_name)]
+
+
+def candidate_names() -> tuple[str, ...]:
+    """Every effect a run fit can test: the rover effects, then the wheel's physical ones."""
+    return (*ROVER_EFFECTS, *PHYSICAL_EFFECTS)
 
 
 def noise_floor(column: str, period_s: float = 0.01) -> float:
@@ -93,12 +109,14 @@ class RunData:
 
 def predict(data: RunData, model: WheelModel, params: list[Param], values) -> list[dict]:
     """Every log's replayed channels with ``params`` at ``values``."""
-    soil = {p.name: v for p, v in zip(params, values, strict=True) if p.effect is None}
+    wheel = {p.name if p.effect is None else p.effect: v
+             for p, v in zip(params, values, strict=True)
+             if p.effect is None or p.effect not in ROVER_EFFECTS}  # soil, wheel effects
     effects: dict[str, list[float]] = {}
     for p, v in zip(params, values, strict=True):
-        if p.effect is not None:
+        if p.effect in ROVER_EFFECTS:
             effects.setdefault(p.effect, list(ROVER_EFFECTS[p.effect].defaults))[p.index] = v
-    m = set_values(model, soil) if soil else model
+    m = set_values(model, wheel) if wheel else model
     rover_effects = tuple((name, tuple(vals)) for name, vals in effects.items())
     return [replay.run(m, rover_effects) for replay in data.replays]
 
@@ -245,6 +263,6 @@ def refresh_jacobian(data: RunData, model: WheelModel, result: RunFit) -> RunFit
     return result
 
 
-__all__ = ["ACCEL_OFFSET_BOUND_M_S2", "OFFSET_CHANNELS", "Param", "RunData", "RunFit", "chi2",
-           "effect_params", "effective_count", "fit", "noise_floor", "offsets", "predict",
-           "refresh_jacobian", "residuals", "soil_param", "weighted"]
+__all__ = ["ACCEL_OFFSET_BOUND_M_S2", "OFFSET_CHANNELS", "Param", "RunData", "RunFit",
+           "candidate_names", "chi2", "effect_params", "effective_count", "fit", "noise_floor",
+           "offsets", "predict", "refresh_jacobian", "residuals", "soil_param", "weighted"]

@@ -39,15 +39,17 @@ def _held_raw(result, fitted):
 
 
 def final_model(result):
-    soil = {p.name: v for p, v in zip(result.final.params, result.final.values, strict=True)
-            if p.effect is None}
-    return set_values(result.start_model, soil)
+    """The start model with the calibrated soil and any named wheel effect."""
+    wheel = {p.name if p.effect is None else p.effect: v
+             for p, v in zip(result.final.params, result.final.values, strict=True)
+             if p.effect is None or p.effect not in ROVER_EFFECTS}
+    return set_values(result.start_model, wheel)
 
 
 def rover_effects_of(result) -> list[dict]:
     return [{"name": c.name, "values": list(c.values),
              "parameters": [p.name for p in ROVER_EFFECTS[c.name].parameters]}
-            for c in result.accepted]
+            for c in result.accepted if c.name in ROVER_EFFECTS]
 
 
 def summary(result) -> dict:
@@ -70,10 +72,12 @@ def summary(result) -> dict:
     shifts = [{"name": p.name, "unit": p.unit, "baseline": b, "final": f, "shift": f - b}
               for p, b, f in zip(result.baseline.params, result.baseline.values,
                                  result.final.values, strict=False) if p.effect is None]
-    accepted = [{"name": c.name, "parameter": ROVER_EFFECTS[c.name].parameters[0].name,
-                 "unit": ROVER_EFFECTS[c.name].parameters[0].unit, "value": c.values[0],
-                 "values": c.values, "ci": list(c.ci[0]), "delta_bic": c.delta_bic}
-                for c in result.accepted]
+    accepted = []
+    for c in result.accepted:
+        described = c.to_dict()
+        accepted.append({"name": c.name, "parameter": described["parameters"][0],
+                         "unit": described["units"][0], "value": c.values[0],
+                         "values": c.values, "ci": list(c.ci[0]), "delta_bic": c.delta_bic})
     logs = [r.log for r in data.replays]
     return {
         "verdict": result.verdict,

@@ -62,6 +62,9 @@ from .log import CHANNELS
 from .replay import Replay
 
 RUN_SOIL_PARAMETERS = ("friction_angle_deg", "shear_deformation_m")
+# What is tested unless the user names effects: the rover effects. The wheel's physical
+# effects (grouser, slip_sinkage, bulldozing, exit_angle) can be named with them.
+DEFAULT_LIBRARY = tuple(ROVER_EFFECTS)
 HOLDOUT_FRACTION = 1.0 / 3.0
 REFINED = 3  # how many of the best are then fitted with the soil
 
@@ -116,7 +119,7 @@ def _run(replays, start_model, held_out, settings, mapper) -> RunResult:
         held = RunData(held_out, [np.ones(r.log.time_s.size, dtype=bool) for r in held_out])
 
     # 1. Replay and noise.
-    library = [n for n in (settings.library or ROVER_EFFECTS) if n in ROVER_EFFECTS]
+    library = list(settings.library or DEFAULT_LIBRARY)
     soil = [soil_param(n, start_model) for n in RUN_SOIL_PARAMETERS]
     start_values = [p.neutral for p in soil]
     first = predict(data, start_model, soil, start_values)
