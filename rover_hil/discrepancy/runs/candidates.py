@@ -14,6 +14,7 @@ from scipy.stats import chi2 as chi2_distribution
 
 from rover_hil.wheel.model import WheelModel
 
+from ..parameters import set_values
 from .fit import (
     ACCEL_OFFSET_BOUND_M_S2,
     RunData,
@@ -103,33 +104,37 @@ def held_out_raw(data: RunData, held_out: RunData | None, fitted: RunFit,
 
 
 def first_pass(job) -> tuple[str, RunFit]:
-    """The effect alone on the calibrated soil: a cheap fit that ranks the candidates."""
-    data, calibrated, baseline, name = job
+    """The effect alone, on the calibrated soil and on the start model's (a few DFO-LS
+    iterations each): a cheap fit that ranks the candidates. The calibration leaned the
+    soil towards the missing effect while it had to do without it, which can leave the
+    right effect little to explain there; from the start model's soil it has it all. The
+    better of the two, as a fit of soil and effect."""
+    data, start_model, soil, soil_fits, name = job
     params = effect_params(name)
-    return name, fit(data, calibrated, params, [p.neutral for p in params], base=baseline,
-                     extra_evaluations=FIRST_PASS)
-
-
-def with_soil(soil, baseline: RunFit, result: RunFit) -> RunFit:
-    """A first-pass fit as a fit of soil and effect, the soil where the baseline left it."""
-    return RunFit([*soil, *result.params], [*baseline.values, *result.values], result.chi2,
-                  result.raw, result.predicted, None, result.evaluations)
+    best, evaluations = None, 0
+    for soil_fit in soil_fits:
+        model = set_values(start_model, {p.name: v for p, v in zip(soil, soil_fit.values,
+                                                                    strict=True)})
+        alone = fit(data, model, params, [p.neutral for p in params], base=soil_fit,
+                    extra_evaluations=FIRST_PASS)
+        evaluations += alone.evaluations
+        if best is None or alone.chi2 < best.chi2:
+            best = RunFit([*soil, *params], [*soil_fit.values, *alone.values], alone.chi2,
+                          alone.raw, alone.predicted)
+    best.evaluations = evaluations
+    return name, best
 
 
 def refine(job) -> RunFit:
     """The effect and the soil together, from the first pass's effect value, starting the
-    soil both where the calibration left it (which leaned it towards the missing effect)
-    and where the start model has it; the better fit."""
-    data, start_model, soil, baseline, result = job
-    starts = [list(baseline.values)]
-    if any(abs(p.to_internal(p.neutral) - p.to_internal(v)) > 1e-9
-           for p, v in zip(soil, baseline.values, strict=True)):
-        starts.append([p.neutral for p in soil])
-    fits = []
-    for soil_start in starts:
-        base = with_soil(soil, baseline, result) if soil_start is starts[0] else None
-        fits.append(fit(data, start_model, [*soil, *result.params], [*soil_start, *result.values],
-                        base=base))
+    soil from each of the soils the first pass tried; the better fit."""
+    data, start_model, soil, soil_fits, result = job
+    n = len(soil)
+    fits = [fit(data, start_model, result.params, result.values, base=result)]
+    for soil_fit in soil_fits:
+        if soil_fit.values != result.values[:n]:
+            fits.append(fit(data, start_model, result.params,
+                            [*soil_fit.values, *result.values[n:]]))
     best = min(fits, key=lambda f: f.chi2)
     best.evaluations = result.evaluations + sum(f.evaluations for f in fits)
     return best
@@ -198,4 +203,4 @@ def judge(job) -> RunCandidate:
 
 
 __all__ = ["FIRST_PASS", "MIN_HELD_OUT", "RunCandidate", "bic", "first_pass", "held_out_gain",
-           "held_out_raw", "judge", "lack_of_fit", "least_bias", "refine", "with_soil"]
+           "held_out_raw", "judge", "lack_of_fit", "least_bias", "refine"]

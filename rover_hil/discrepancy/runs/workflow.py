@@ -9,9 +9,9 @@ and show the gap shrink, with the acceptance rules of the single-wheel workflow
 3. Detect: lack of fit (χ² against its degrees of freedom, on effective counts),
    residual autocorrelation and residual–input cross-correlation per channel, and
    localise per channel and terrain segment and in time.
-4. Name: each rover effect of the library is fitted alone on the calibrated soil (a few
-   DFO-LS iterations each); the three that remove the most misfit are then fitted with
-   the soil until they settle. One is accepted only if
+4. Name: each rover effect of the library is fitted alone on the calibrated soil and on
+   the start model's (a few DFO-LS iterations each); the three that remove the most
+   misfit are then fitted with the soil until they settle. One is accepted only if
    ΔBIC ≥ ``accept_delta_bic``, its 95 % interval excludes its neutral value, it is not
    pressed against its range, it explains at least ``min_explained_fraction`` of the
    excess misfit (or leaves none the lack-of-fit test detects), and the error on the
@@ -35,7 +35,6 @@ from rover_hil.link.lifeline import die_with
 from rover_hil.plant.effects import LIBRARY as ROVER_EFFECTS
 from rover_hil.wheel.model import WheelModel
 
-from ..parameters import set_values
 from ..settings import Settings
 from . import diagnostics as D
 from .candidates import (
@@ -46,7 +45,6 @@ from .candidates import (
     judge,
     lack_of_fit,
     refine,
-    with_soil,
 )
 from .fit import (
     RunData,
@@ -149,20 +147,19 @@ def _run(replays, start_model, held_out, settings, mapper) -> RunResult:
     base_held = held_out_raw(data, held, baseline, start_model)
     quiet = replace(settings, progress=None)  # what goes to the workers
     settings.say(f"fitting {', '.join(library)}")
-    calibrated = set_values(start_model, dict(zip(RUN_SOIL_PARAMETERS, baseline.values,
-                                                  strict=True)))
-    fitted = list(mapper(first_pass, [(data, calibrated, baseline, name) for name in library]))
+    # the soils the candidates start from: the calibrated one, and the start model's
+    soil_fits = [baseline] + ([start_fit] if start_fit.values != baseline.values else [])
+    fitted = list(mapper(first_pass, [(data, start_model, soil, soil_fits, name)
+                                      for name in library]))
     timings["probe"] = time.perf_counter() - t_start
     fitted.sort(key=lambda item: item[1].chi2)
     promising = [k for k, (_, result) in enumerate(fitted[:REFINED])
                  if base_bic - bic(data, result) >= settings.accept_delta_bic]
     if promising:
         settings.say(f"fitting {', '.join(fitted[k][0] for k in promising)} with the soil")
-    refined = list(mapper(refine, [(data, start_model, soil, baseline, fitted[k][1])
+    refined = list(mapper(refine, [(data, start_model, soil, soil_fits, fitted[k][1])
                                    for k in promising]))
-    # every candidate is judged as a fit with the soil
-    fitted = [(name, refined[promising.index(k)] if k in promising
-               else with_soil(soil, baseline, result))
+    fitted = [(name, refined[promising.index(k)] if k in promising else result)
               for k, (name, result) in enumerate(fitted)]
     candidates = list(mapper(judge, [(data, held, start_model, baseline, base_held, base_bic,
                                       excess, base_p, name, result, len(soil), quiet)
