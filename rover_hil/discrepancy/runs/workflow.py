@@ -16,7 +16,8 @@ and show the gap shrink, with the acceptance rules of the single-wheel workflow
    pressed against its range, it explains at least ``min_explained_fraction`` of the
    excess misfit (or leaves none the lack-of-fit test detects), and the error on the
    held-out samples falls by more than ``holdout_gain_se`` standard errors of the paired
-   gain, the standard error that the measurement noise gives it (`_gain`). Two that pass
+   gain, the standard error that the measurement noise gives it
+   (`candidates.held_out_gain`). Two that pass
    within ``ambiguity_delta_bic`` of each other are ``ambiguous``.
 5. Held out: the last third of every log (by time), or whole held-out logs.
 """
@@ -26,7 +27,7 @@ from __future__ import annotations
 import os
 import time
 from concurrent.futures import ProcessPoolExecutor
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, replace
 from multiprocessing import get_context
 
 import numpy as np
@@ -84,7 +85,6 @@ class RunResult:
     settings: Settings
     timings: dict
     messages: list[str]
-    held_out_predictions: dict = field(default_factory=dict)  # "baseline"/"final" → per log
 
 
 def run_log_discrepancy(replays: list[Replay], start_model: WheelModel,
@@ -188,14 +188,9 @@ def _run(replays, start_model, held_out, settings, mapper) -> RunResult:
                                "explains" + (f" (strongest: {best.name}, "
                                              f"{100 * best.explained:.0f} % of the excess)"
                                              if best is not None else "")}
-    held_predictions = {}
-    if held is not None:
-        held_predictions = {"baseline": predict(held, start_model, baseline.params, baseline.values),
-                            "final": predict(held, start_model, final.params, final.values)}
     timings["total"] = time.perf_counter() - t_start
     return RunResult(verdict, data, held, start_model, baseline, final, candidates, accepted,
-                     noise, detection, ambiguous, unexplained, settings, timings, messages,
-                     held_predictions)
+                     noise, detection, ambiguous, unexplained, settings, timings, messages)
 
 
 def _set_noise(data: RunData, held: RunData | None, raw: dict, period_s: float,
