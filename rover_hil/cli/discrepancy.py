@@ -212,17 +212,18 @@ def discrepancy(ctx, data, kind, terrains, holdout_logs, columns, where, holdout
     if kind == "run":
         from .discrepancy_run import WHEEL_ONLY, analyse_runs
 
-        given = [name for name in WHEEL_ONLY if ctx.get_parameter_source(name) not in
-                 (click.core.ParameterSource.DEFAULT, None)]
+        given = [p.opts[0] for p in ctx.command.params if p.name in WHEEL_ONLY
+                 and ctx.get_parameter_source(p.name) not in (click.core.ParameterSource.DEFAULT,
+                                                              None)]
         if given:
-            raise click.UsageError(f"--{given[0].replace('_', '-').removesuffix('-file')} is for "
-                                   f"single-wheel data, not --kind run")
+            raise click.UsageError(f"{given[0]} is for single-wheel data, not --kind run")
         if workers is None:
             workers = min(7, len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity")
                           else os.cpu_count() or 1)
-        analyse_runs(data, terrains, holdout_logs, params_name, _split_list(effect_names, ""),
-                     _parse_run_noise(noise), out_dir, force, not no_plots, as_json, quiet,
-                     workers)
+        start = _starting_model(ctx, params_name, flags, None, None)
+        analyse_runs(data, terrains, holdout_logs, start, params_name or "paper-dry-sand",
+                     _split_list(effect_names, ""), _parse_run_noise(noise), out_dir, force,
+                     not no_plots, as_json, quiet, workers)
         return
     if terrains or holdout_logs or workers is not None:
         raise click.UsageError("--terrain, --holdout-log and --workers are for --kind run")

@@ -18,11 +18,11 @@ from rover_hil.discrepancy.settings import Settings
 from rover_hil.plant.terrain import TerrainError
 from rover_hil.scenarios import resolve_terrain
 from rover_hil.wheel.errors import WheelModelError
-from rover_hil.wheel.model import WheelModel, load_model
+from rover_hil.wheel.model import WheelModel
 
 # Options of the single-wheel workflow that mean nothing for run logs.
 WHEEL_ONLY = ("columns", "where", "holdout", "rig_file", "calibrate_names", "bounds",
-              "wheel_radius", "wheel_width")
+              "wheel_radius", "wheel_width", "soil_mode", "starts")
 
 
 def _terrains(terrains: tuple[str, ...], count: int) -> list[dict]:
@@ -41,8 +41,8 @@ def _terrains(terrains: tuple[str, ...], count: int) -> list[dict]:
 
 
 def analyse_runs(logs: tuple[Path, ...], terrains: tuple[str, ...], holdout_logs: tuple[Path, ...],
-                 params_name: str | None, library, noise: dict, out_dir: Path, force: bool,
-                 plots: bool, as_json: bool, quiet: bool, workers: int = 1) -> None:
+                 start: WheelModel, start_name: str, library, noise: dict, out_dir: Path,
+                 force: bool, plots: bool, as_json: bool, quiet: bool, workers: int = 1) -> None:
     for name in library or ():
         if name not in candidate_names():
             raise click.BadParameter(f"unknown effect '{name}' for a run log; known: "
@@ -50,7 +50,6 @@ def analyse_runs(logs: tuple[Path, ...], terrains: tuple[str, ...], holdout_logs
     specs = _terrains(terrains, len(logs) + len(holdout_logs))
     try:
         check_out_dir(out_dir, force=force)
-        start = load_model(params_name) if params_name else WheelModel()
         replays = [Replay(read_run_log(path), spec) for path, spec in zip(logs, specs, strict=False)]
         held = [Replay(read_run_log(path), spec)
                 for path, spec in zip(holdout_logs, specs[len(logs):], strict=True)]
@@ -60,7 +59,7 @@ def analyse_runs(logs: tuple[Path, ...], terrains: tuple[str, ...], holdout_logs
                                      workers=workers)
         extra = {"command": {"logs": [str(p) for p in logs], "terrain": list(terrains),
                              "holdout_logs": [str(p) for p in holdout_logs],
-                             "params": params_name or "paper-dry-sand"}}
+                             "params": start_name}}
         summary = write_run_outputs(result, out_dir, plots=plots, extra=extra)
     except (DiscrepancyError, WheelModelError) as exc:
         raise click.ClickException(str(exc)) from None

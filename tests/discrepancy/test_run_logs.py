@@ -191,3 +191,13 @@ def test_a_wheel_effect_of_the_single_wheel_library_can_be_named_on_a_run(tmp_pa
     written = json.loads((tmp_path / "out" / "model.json").read_text())
     assert [e["name"] for e in written["effects"]] == ["grouser"]
     assert written["rover_effects"] == []
+
+
+def test_options_of_the_other_kind_are_one_sentence(tmp_path):
+    log = tmp_path / "run.csv"
+    log.write_text("direction,msg_type,time_s\n")
+    one_sentence_error(run_cli("discrepancy", str(log), "--kind", "run", "--terrain", "flat",
+                               "--calibrate", "c1", "--out", str(tmp_path / "o")),
+                       "--calibrate is for single-wheel data", usage=True)
+    one_sentence_error(run_cli("discrepancy", str(log), "--terrain", "flat", "--out",
+                               str(tmp_path / "o")), "--terrain", usage=True)
