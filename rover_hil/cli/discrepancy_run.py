@@ -48,6 +48,10 @@ def analyse_runs(logs: tuple[Path, ...], terrains: tuple[str, ...], holdout_logs
             raise click.BadParameter(f"unknown effect '{name}' for a run log; known: "
                                      f"{', '.join(candidate_names())}", param_hint="--effects")
     specs = _terrains(terrains, len(logs) + len(holdout_logs))
+    if start.options.vertical_balance:
+        raise click.BadParameter("the plant cannot run a model that solves the vertical "
+                                 "balance (it integrates the kinetic sinkage as a lag)",
+                                 param_hint="--params")
     try:
         check_out_dir(out_dir, force=force)
         replays = [Replay(read_run_log(path), spec) for path, spec in zip(logs, specs, strict=False)]
@@ -63,6 +67,8 @@ def analyse_runs(logs: tuple[Path, ...], terrains: tuple[str, ...], holdout_logs
         summary = write_run_outputs(result, out_dir, plots=plots, extra=extra)
     except (DiscrepancyError, WheelModelError) as exc:
         raise click.ClickException(str(exc)) from None
+    except KeyboardInterrupt:  # nothing is written before the end: nothing half done
+        raise click.Abort() from None
     if as_json:
         click.echo(json.dumps(jsonable(summary), indent=1))
         return
