@@ -66,16 +66,16 @@ def logs(tmp_path_factory):
     return out
 
 
-def _analyse(log, out_dir, *more):
+def _analyse(log, out_dir, *more, workers: int = 2):
     result = run_cli("discrepancy", str(log), "--kind", "run", "--terrain", "fig12", "--out",
-                     str(out_dir), "--quiet", "--json", "--no-plots", "--workers", "1", *more,
-                     timeout_s=600)
+                     str(out_dir), "--quiet", "--json", "--no-plots", "--workers", str(workers),
+                     *more, timeout_s=600)
     assert result.returncode == 0, result.stderr
     return json.loads(result.stdout)
 
 
 def test_a_clean_log_names_nothing_with_one_worker_or_two(logs, tmp_path):
-    summary = _analyse(logs["clean"], tmp_path / "out")
+    summary = _analyse(logs["clean"], tmp_path / "out", workers=1)
     assert summary["verdict"] == "none", summary["candidates"]
     assert summary["effects"] == []
     replay = Replay(read_run_log(logs["clean"]), load_scenario("fig12").terrain)
@@ -111,7 +111,10 @@ def test_two_logs_fitted_jointly_and_the_gap_shrinks_on_a_held_out_log_of_anothe
     result = run_cli("discrepancy", str(logs["friction"]), str(logs["friction_hump"]),
                      "--kind", "run", "--terrain", "fig12", "--terrain", str(logs["hump.toml"]),
                      "--terrain", "flat", "--holdout-log", str(logs["friction_flat"]),
-                     "--out", str(tmp_path / "out"), "--quiet", "--json", "--workers", "1",
+                     # the effects that come closest to friction on these runs (the whole
+                     # library is the self-test's, benchmarks/runlogs.py)
+                     "--effects", "motor_friction,sinkage_lag,wheel_radius_error,unmodelled_slope",
+                     "--out", str(tmp_path / "out"), "--quiet", "--json", "--workers", "2",
                      timeout_s=600)
     assert result.returncode == 0, result.stderr
     summary = json.loads(result.stdout)
