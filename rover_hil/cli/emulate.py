@@ -115,9 +115,10 @@ def emulate(link, use_pty, port, pty_link, baud, pace, lockstep, terrain, scenar
     if scenario is not None:
         terrain = scenario
     terrain_spec = _terrain(terrain)
-    faults = _faults(scenario, fault_specs, link)
+    scenario_file = _scenario_file(scenario)
+    faults = _faults(scenario_file, fault_specs, link)
     model_description = _model_description(model)
-    rover_effects = _rover_effects(model, scenario, effect_specs)
+    rover_effects = _rover_effects(model, scenario_file, effect_specs)
     if rover_effects:
         model_description += f"; rover effects {', '.join(f'{n}={v[0]:g}' for n, v in rover_effects)}"
     try:
@@ -161,34 +162,44 @@ def _terrain(text: str) -> dict:
     return spec
 
 
-def _faults(scenario: str | None, specs: tuple[str, ...], link: str) -> tuple:
-    """The scenario's [[faults]] then the --fault specs, each checked for ``link``."""
-    from rover_hil.fault_catalog import FaultError, check_link, parse_fault
+def _scenario_file(scenario: str | None):
+    """The scenario ``--scenario`` names, loaded once; None for none or a terrain's short
+    form (which has no faults or effects)."""
     from rover_hil.plant.terrain import TerrainError, parse_terrain
     from rover_hil.scenarios import ScenarioError, load_scenario
 
-    faults = []
+    if scenario is None:
+        return None
     try:
-        if scenario is not None:
-            try:
-                parse_terrain(scenario)  # a terrain's short form has no faults
-            except TerrainError:
-                faults += load_scenario(scenario).faults
+        parse_terrain(scenario)
+        return None
+    except TerrainError:
+        pass
+    try:
+        return load_scenario(scenario)
+    except ScenarioError as exc:
+        raise click.UsageError(str(exc)) from None
+
+
+def _faults(scenario, specs: tuple[str, ...], link: str) -> tuple:
+    """The scenario's [[faults]] then the --fault specs, each checked for ``link``."""
+    from rover_hil.fault_catalog import FaultError, check_link, parse_fault
+
+    faults = list(scenario.faults) if scenario is not None else []
+    try:
         faults += [parse_fault(text) for text in specs]
         for spec in faults:
             check_link(spec, link)
-    except (FaultError, ScenarioError) as exc:
+    except FaultError as exc:
         raise click.UsageError(str(exc)) from None
     return tuple(faults)
 
 
-def _rover_effects(model: str | None, scenario: str | None, specs: tuple[str, ...]) -> tuple:
+def _rover_effects(model: str | None, scenario, specs: tuple[str, ...]) -> tuple:
     """The model file's rover effects, then the scenario's [effects], then --effect: a later
     one replaces an earlier one of the same name."""
     from rover_hil.plant.build import model_rover_effects
     from rover_hil.plant.effects import RoverEffectError, parse_effect
-    from rover_hil.plant.terrain import TerrainError, parse_terrain
-    from rover_hil.scenarios import ScenarioError, load_scenario
     from rover_hil.wheel.errors import ModelFileError
 
     chosen: dict = {}
@@ -196,14 +207,11 @@ def _rover_effects(model: str | None, scenario: str | None, specs: tuple[str, ..
         if model is not None:
             chosen.update(model_rover_effects(model))
         if scenario is not None:
-            try:
-                parse_terrain(scenario)  # a terrain's short form has no effects
-            except TerrainError:
-                chosen.update(load_scenario(scenario).rover_effects)
+            chosen.update(scenario.rover_effects)
         chosen.update(parse_effect(text) for text in specs)
     except ModelFileError as exc:
         raise click.ClickException(str(exc)) from None
-    except (RoverEffectError, ScenarioError) as exc:
+    except RoverEffectError as exc:
         raise click.UsageError(str(exc)) from None
     return tuple(chosen.items())
 

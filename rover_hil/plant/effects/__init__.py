@@ -100,10 +100,6 @@ class RoverEffects:
         for f in self.filters:
             f.reset()
 
-    def describe(self) -> str:
-        return ", ".join(f"{name}={','.join(f'{v:.6g}' for v in values)}"
-                         for name, values in self.items) or "no rover effects"
-
 
 __all__ = ["LIBRARY", "SCOPES", "ReadingFilter", "RoverEffect", "RoverEffectError",
            "RoverEffects", "RoverParameter", "checked", "get_rover_effect", "parse_effect"]
