@@ -9,6 +9,7 @@ import json
 import subprocess
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 from rover_hil.discrepancy.runs.log import read_run_log
@@ -72,6 +73,16 @@ def _analyse(log, out_dir, *more, workers: int = 2):
                      *more, timeout_s=600)
     assert result.returncode == 0, result.stderr
     return json.loads(result.stdout)
+
+
+def test_a_replay_of_the_start_of_a_log_is_the_start_of_the_whole_replay(logs):
+    # what lets a fit that sees only the start of a log replay only that
+    replay = Replay(read_run_log(logs["friction"]), load_scenario("fig12").terrain)
+    whole = replay.run(WheelModel(), (("motor_friction", (0.1, 0.01)),))
+    start = replay.run(WheelModel(), (("motor_friction", (0.1, 0.01)),), rows=300)
+    for channel, values in whole.items():
+        np.testing.assert_array_equal(start[channel][:300], values[:300], err_msg=channel)
+        assert np.isnan(start[channel][300:]).all() and np.isfinite(values).all(), channel
 
 
 def test_a_clean_log_names_nothing_with_one_worker_or_two(logs, tmp_path):

@@ -1,7 +1,7 @@
 """The candidates of the run-log workflow: each rover effect fitted, and judged by the
 acceptance rules of `rover_hil.discrepancy.runs.workflow` (its docstring states them).
 
-The jobs (`first_pass`, `refine`, `judge`) take one tuple each, so that the workflow can
+The jobs (`refine`, `judge`) take one tuple each, so that the workflow can
 map them over the library in worker processes as well as in its own."""
 
 from __future__ import annotations
@@ -14,11 +14,11 @@ from scipy.stats import chi2 as chi2_distribution
 
 from rover_hil.wheel.model import WheelModel
 
-from ..parameters import set_values
 from .fit import (
     ACCEL_OFFSET_BOUND_M_S2,
     RunData,
     RunFit,
+    completed,
     effect_params,
     effective_count,
     fit,
@@ -30,7 +30,7 @@ from .fit import (
 )
 
 MIN_HELD_OUT = 20  # held-out samples a gain is judged on
-FIRST_PASS = 5  # DFO-LS iterations of every effect alone, on the calibrated soil
+REFINE_EVALUATIONS = 8  # DFO-LS iterations of a screened candidate with the soil
 
 
 @dataclass
@@ -94,50 +94,28 @@ def held_out_gain(data: RunData, base_raw: dict, final_raw: dict, se_factor: flo
 
 def held_out_raw(data: RunData, held_out: RunData | None, fitted: RunFit,
                   model: WheelModel) -> dict:
-    """Residuals on the held-out samples: the rest of each fitted log's replay, or the
-    held-out logs replayed with the fit's values."""
-    if held_out is None:
-        complement = [~m for m in data.fit_masks]
-        return residuals(data, fitted.predicted, complement)
-    predicted = predict(held_out, model, fitted.params, fitted.values)
-    return residuals(held_out, predicted)
-
-
-def first_pass(job) -> tuple[str, RunFit]:
-    """The effect alone, on the calibrated soil and on the start model's (a few DFO-LS
-    iterations each): a cheap fit that ranks the candidates. The calibration leaned the
-    soil towards the missing effect while it had to do without it, which can leave the
-    right effect little to explain there; from the start model's soil it has it all. The
-    better of the two, as a fit of soil and effect."""
-    data, start_model, soil, soil_fits, name = job
-    params = effect_params(name)
-    best, evaluations = None, 0
-    for soil_fit in soil_fits:
-        model = set_values(start_model, {p.name: v for p, v in zip(soil, soil_fit.values,
-                                                                    strict=True)})
-        alone = fit(data, model, params, [p.neutral for p in params], base=soil_fit,
-                    extra_evaluations=FIRST_PASS)
-        evaluations += alone.evaluations
-        if best is None or alone.chi2 < best.chi2:
-            best = RunFit([*soil, *params], [*soil_fit.values, *alone.values], alone.chi2,
-                          alone.raw, alone.predicted)
-    best.evaluations = evaluations
-    return name, best
+    """Residuals on the held-out samples: the rest of each fitted log's replay (``fitted``
+    completed over the whole logs), or the held-out logs replayed with the fit's values.
+    Kept in ``fitted.held_raw``: computed once."""
+    if fitted.held_raw is None:
+        if held_out is None:
+            completed(data, model, fitted)
+            fitted.held_raw = residuals(data, fitted.predicted, [~m for m in data.fit_masks])
+        else:
+            fitted.held_raw = residuals(held_out, predict(held_out, model, fitted.params,
+                                                          fitted.values, full=True))
+            fitted.evaluations += 1
+    return fitted.held_raw
 
 
 def refine(job) -> RunFit:
-    """The effect and the soil together, from the first pass's effect value, starting the
-    soil from each of the soils the first pass tried; the better fit."""
-    data, start_model, soil, soil_fits, result = job
-    n = len(soil)
-    fits = [fit(data, start_model, result.params, result.values, base=result)]
-    for soil_fit in soil_fits:
-        if soil_fit.values != result.values[:n]:
-            fits.append(fit(data, start_model, result.params,
-                            [*soil_fit.values, *result.values[n:]]))
-    best = min(fits, key=lambda f: f.chi2)
-    best.evaluations = result.evaluations + sum(f.evaluations for f in fits)
-    return best
+    """The effect and the soil together, from the screened fit (`screen`), until DFO-LS
+    settles or has spent ``REFINE_EVALUATIONS`` replays beyond its first model."""
+    data, start_model, result = job
+    refined = fit(data, start_model, result.params, result.values, base=result,
+                  extra_evaluations=REFINE_EVALUATIONS)
+    refined.evaluations += result.evaluations
+    return refined if refined.chi2 <= result.chi2 else result
 
 
 def least_bias(data: RunData, start_model: WheelModel, result: RunFit) -> RunFit:
@@ -164,10 +142,33 @@ def least_bias(data: RunData, start_model: WheelModel, result: RunFit) -> RunFit
     return RunFit(result.params, values, chi2, raw, predicted, None, result.evaluations + 1)
 
 
+@dataclass
+class Judging:
+    """What every candidate is judged against: the logs, the held-out logs (or None), the
+    start model, the calibration and its held-out residuals, BIC and excess misfit, the
+    number of soil parameters, the settings."""
+
+    data: RunData
+    held: RunData | None
+    start_model: WheelModel
+    baseline: RunFit
+    base_held: dict
+    base_bic: float
+    excess: float
+    n_soil: int
+    settings: object
+
+
 def judge(job) -> RunCandidate:
-    """The acceptance rules for one fitted candidate (module docstring, step 4)."""
-    (data, held, start_model, baseline, base_held, base_bic, excess, base_p, name, result,
-     n_soil, settings) = job
+    """The acceptance rules for one screened candidate (module docstring, step 4), after
+    fitting it with the soil (`refine`) if it is one of the most promising."""
+    context, name, result, refine_first = job
+    data, held, start_model, baseline = (context.data, context.held, context.start_model,
+                                         context.baseline)
+    base_held, base_bic, excess = context.base_held, context.base_bic, context.excess
+    n_soil, settings = context.n_soil, context.settings
+    if refine_first:
+        result = refine((data, start_model, result))
     result = least_bias(data, start_model, result)
     params = effect_params(name)
     delta_bic = base_bic - bic(data, result)
@@ -179,11 +180,6 @@ def judge(job) -> RunCandidate:
     if delta_bic < settings.accept_delta_bic:
         reasons.append(f"ΔBIC {delta_bic:.1f} < {settings.accept_delta_bic:g}")
     else:
-        refresh_jacobian(data, start_model, result)
-        se = result.standard_errors()[n_soil:]
-        ci = [(v - 1.96 * s, v + 1.96 * s) for v, s in zip(values, se, strict=True)]
-        if not any(not lo <= p.neutral <= hi for p, (lo, hi) in zip(params, ci, strict=True)):
-            reasons.append("its 95 % interval includes the neutral value")
         for p, v in zip(params, values, strict=True):
             # at a bound that is not where the parameter is absent (a secondary parameter
             # at its neutral bound only says that part of the effect is not there)
@@ -195,12 +191,22 @@ def judge(job) -> RunCandidate:
         if explained < settings.min_explained_fraction and p_value < settings.detection_alpha:
             reasons.append(f"explains {100 * explained:.0f} % of the excess misfit and "
                            f"leaves misfit the test detects")
-    gain = held_out_gain(held or data, base_held, held_out_raw(data, held, result, start_model),
-                 settings.holdout_gain_se)
-    if not reasons and not gain["passes"]:
-        reasons.append("the held-out error does not fall beyond its spread")
+    if not reasons:  # the interval, only where it can still decide: one replay a parameter
+        refresh_jacobian(data, start_model, result)
+        se = result.standard_errors()[n_soil:]
+        ci = [(v - 1.96 * s, v + 1.96 * s) for v, s in zip(values, se, strict=True)]
+        if not any(not lo <= p.neutral <= hi for p, (lo, hi) in zip(params, ci, strict=True)):
+            reasons.append("its 95 % interval includes the neutral value")
+    if reasons:  # the held-out samples cannot change the answer: not replayed
+        gain = {"chi2_gain": math.nan, "se": math.nan, "n": 0, "passes": False}
+    else:
+        gain = held_out_gain(held or data, base_held,
+                             held_out_raw(data, held, result, start_model),
+                             settings.holdout_gain_se)
+        if not gain["passes"]:
+            reasons.append("the held-out error does not fall beyond its spread")
     return RunCandidate(name, result, delta_bic, explained, p_value, values, ci, gain, reasons)
 
 
-__all__ = ["FIRST_PASS", "MIN_HELD_OUT", "RunCandidate", "bic", "first_pass", "held_out_gain",
+__all__ = ["MIN_HELD_OUT", "REFINE_EVALUATIONS", "Judging", "RunCandidate", "bic", "held_out_gain",
            "held_out_raw", "judge", "lack_of_fit", "least_bias", "refine"]

@@ -70,7 +70,10 @@ def effect_params(effect_name: str) -> list[Param]:
     model)."""
     if effect_name in ROVER_EFFECTS:
         effect = ROVER_EFFECTS[effect_name]
+        # a scale over a decade or more (a time constant of 0.2–20 s) as its logarithm:
+        # what it does goes with its ratio to the neutral value, not its difference
         return [Param(f"{effect_name}.{p.name}", p.unit, p.range[0], p.range[1],
+                      log=p.range[0] > 0 and p.range[1] >= 10 * p.range[0],
                       neutral=p.default, effect=effect_name, index=k)
                 for k, p in enumerate(effect.parameters)]
     effect = WHEEL_EFFECTS[effect_name]
@@ -106,9 +109,15 @@ class RunData:
     def channels(self) -> list[str]:
         return [c for c in CHANNELS if c in self.sigma]
 
+    def fit_rows(self) -> list[int]:
+        """Per log, the rows a fit needs replayed: up to its last fitted sample."""
+        return [int(np.flatnonzero(m)[-1]) + 1 if m.any() else 1 for m in self.fit_masks]
 
-def predict(data: RunData, model: WheelModel, params: list[Param], values) -> list[dict]:
-    """Every log's replayed channels with ``params`` at ``values``."""
+
+def predict(data: RunData, model: WheelModel, params: list[Param], values,
+            full: bool = False) -> list[dict]:
+    """Every log's replayed channels with ``params`` at ``values``: over the whole of
+    every log if ``full``, else up to each log's last fitted sample (NaN after it)."""
     wheel = {p.name if p.effect is None else p.effect: v
              for p, v in zip(params, values, strict=True)
              if p.effect is None or p.effect not in ROVER_EFFECTS}  # soil, wheel effects
@@ -118,7 +127,8 @@ def predict(data: RunData, model: WheelModel, params: list[Param], values) -> li
             effects.setdefault(p.effect, list(ROVER_EFFECTS[p.effect].defaults))[p.index] = v
     m = set_values(model, wheel) if wheel else model
     rover_effects = tuple((name, tuple(vals)) for name, vals in effects.items())
-    return [replay.run(m, rover_effects) for replay in data.replays]
+    rows = [None] * len(data.replays) if full else data.fit_rows()
+    return [replay.run(m, rover_effects, n) for replay, n in zip(data.replays, rows, strict=True)]
 
 
 def offsets(data: RunData, predicted: list[dict]) -> list[dict[str, float]]:
@@ -178,6 +188,8 @@ class RunFit:
     predicted: list[dict]
     jacobian: np.ndarray | None = None
     evaluations: int = 0
+    full: bool = False  # ``predicted`` covers the whole of every log, not just the fit
+    held_raw: dict | None = None  # residuals on the held-out samples, once computed
 
     def value(self, name: str) -> float:
         return self.values[[p.name for p in self.params].index(name)]
@@ -240,6 +252,18 @@ def fit(data: RunData, model: WheelModel, params: list[Param], start: list[float
     return RunFit(params, values, float(np.sum(r ** 2)), raw, predicted, None, evaluations)
 
 
+def completed(data: RunData, model: WheelModel, result: RunFit) -> RunFit:
+    """``result`` with its prediction over the whole of every log (one replay each, unless
+    it has it already); its residuals on the fitted samples are the same."""
+    if not result.full:
+        if any(n < r.log.time_s.size for n, r in zip(data.fit_rows(), data.replays,
+                                                       strict=True)):
+            result.predicted = predict(data, model, result.params, result.values, full=True)
+            result.evaluations += 1
+        result.full = True
+    return result
+
+
 def refresh_jacobian(data: RunData, model: WheelModel, result: RunFit) -> RunFit:
     """The Jacobian at the optimum (for intervals): one replay per parameter, the nuisance
     offsets held where the optimum has them (an accelerometer bias moves the reading, not
@@ -264,5 +288,5 @@ def refresh_jacobian(data: RunData, model: WheelModel, result: RunFit) -> RunFit
 
 
 __all__ = ["ACCEL_OFFSET_BOUND_M_S2", "OFFSET_CHANNELS", "Param", "RunData", "RunFit",
-           "candidate_names", "chi2", "effect_params", "effective_count", "fit", "noise_floor",
+           "candidate_names", "chi2", "completed", "effect_params", "effective_count", "fit", "noise_floor",
            "offsets", "predict", "refresh_jacobian", "residuals", "soil_param", "weighted"]

@@ -45,7 +45,12 @@ class Replay:
     dt_s: float = 1e-3
     board: BoardConfig = BoardConfig()
 
-    def run(self, model: WheelModel | None, rover_effects=()) -> dict[str, np.ndarray]:
+    def run(self, model: WheelModel | None, rover_effects=(),
+            rows: int | None = None) -> dict[str, np.ndarray]:
+        """Every channel at every telemetry row, or at the first ``rows`` of them (the rest
+        NaN): the replay runs forward in time, so its first rows are those of the whole
+        replay, to the bit, and a fit that sees only the start of a log need not replay
+        the rest."""
         server = PlantServer(build_rover(self.terrain, self.suspension, self.dt_s, model,
                                          rover_effects))
 
@@ -58,7 +63,9 @@ class Replay:
         output = DutyOutput(b.duty_limit, b.duty_slew_rate_per_s, b.pwm_update_period_s)
         pwm_steps = max(1, round(b.pwm_update_period_s / self.dt_s))
         log, limit = self.log, b.steering_limit_rad
-        times, duties, steers = log.time_s.tolist(), log.duty.tolist(), log.steer.tolist()
+        n = log.time_s.size if rows is None else min(rows, log.time_s.size)
+        times, duties, steers = (log.time_s[:n].tolist(), log.duty[:n].tolist(),
+                                 log.steer[:n].tolist())
         steps, previous = 0, times[0]
         sample = step([(0, (0.0,) * 4)], (0.0,) * 4)
         start_steps = round(previous / self.dt_s)
@@ -66,7 +73,7 @@ class Replay:
             segments, steps = period_segments(output, steps, start_steps, pwm_steps)
             sample = step(segments, (0.0,) * 4)
         angles, omega = sample.wheel_angle_rad, (0.0,) * 4
-        rows = []
+        table_rows = []
         for time_s, duty, steer in zip(times, duties, steers, strict=True):
             n_steps = round((time_s - previous) / self.dt_s)
             if n_steps > 0:
@@ -77,9 +84,10 @@ class Replay:
                 omega = [(a - b) / elapsed for a, b in zip(now, angles, strict=True)]
                 angles = now
             previous = time_s
-            rows.append((*omega, *sample.current_A, sample.velocity_m_s,
-                         *sample.specific_force_m_s2, sample.pitch_rad))
-        table = np.array(rows)
+            table_rows.append((*omega, *sample.current_A, sample.velocity_m_s,
+                               *sample.specific_force_m_s2, sample.pitch_rad))
+        table = np.full((log.time_s.size, len(CHANNELS)), np.nan)
+        table[:n] = table_rows
         return {column: table[:, k] for k, column in enumerate(CHANNELS)}
 
 

@@ -6,27 +6,38 @@ and show the gap shrink, with the acceptance rules of the single-wheel workflow
    correlation from the residuals' successive differences (`diagnostics.noise_of`).
 2. Calibrate the soil (friction angle and shear modulus: what a rover's traction
    identifies) by least squares over every log's fitted samples (`fit`).
-3. Detect: lack of fit (χ² against its degrees of freedom, on effective counts),
+3. Screen (`screen`): every effect of the library, one Gauss–Newton step with the soil
+   held, from the calibrated soil and from the start model's, on one finite-difference
+   Jacobian per soil for the whole library.
+4. Detect: lack of fit (χ² against its degrees of freedom, on effective counts),
    residual autocorrelation and residual–input cross-correlation per channel, and
    localise per channel and terrain segment and in time.
-4. Name: each rover effect of the library is fitted alone on the calibrated soil and on
-   the start model's (a few DFO-LS iterations each); the three that remove the most
-   misfit are then fitted with the soil until they settle. One is accepted only if
-   ΔBIC ≥ ``accept_delta_bic``, its 95 % interval excludes its neutral value, it is not
-   pressed against its range, it explains at least ``min_explained_fraction`` of the
-   excess misfit (or leaves none the lack-of-fit test detects), and the error on the
+5. Name: the ``REFINED`` screened effects that remove the most misfit are fitted with the
+   soil until DFO-LS settles (`candidates.refine`). One is accepted only if
+   ΔBIC ≥ ``accept_delta_bic``, it is not pressed against its range, it explains at
+   least ``min_explained_fraction`` of the excess misfit (or leaves none the lack-of-fit
+   test detects), its 95 % interval excludes its neutral value, and the error on the
    held-out samples falls by more than ``holdout_gain_se`` standard errors of the paired
    gain, the standard error that the measurement noise gives it
-   (`candidates.held_out_gain`). Two that pass
-   within ``ambiguity_delta_bic`` of each other are ``ambiguous``.
-5. Held out: the last third of every log (by time), or whole held-out logs.
+   (`candidates.held_out_gain`); the interval and the held-out replay are computed only
+   while the candidate can still pass. Two that pass within ``ambiguity_delta_bic`` of
+   each other are ``ambiguous``.
+6. Held out: the last third of every log (by time), or whole held-out logs. A fit sees
+   only the fitted samples, so its replays stop at each log's last fitted sample
+   (`replay.Replay.run`'s ``rows``); the calibration and the candidates that can still
+   pass are replayed over the whole logs once.
+
+With ``workers`` > 1 the replays that do not depend on each other run in worker
+processes side by side: the Jacobian at the start model's soil while the calibration
+runs, the screen's replays, the refits and judging of the candidates.
 """
 
 from __future__ import annotations
 
+import math
 import os
 import time
-from concurrent.futures import ProcessPoolExecutor
+from concurrent.futures import Future, ProcessPoolExecutor
 from dataclasses import dataclass, replace
 from multiprocessing import get_context
 
@@ -38,34 +49,28 @@ from rover_hil.wheel.model import WheelModel
 
 from ..settings import Settings
 from . import diagnostics as D
-from .candidates import (
-    RunCandidate,
-    bic,
-    first_pass,
-    held_out_raw,
-    judge,
-    lack_of_fit,
-    refine,
-)
+from .candidates import Judging, RunCandidate, bic, held_out_raw, judge, lack_of_fit
 from .fit import (
     RunData,
     RunFit,
+    chi2,
+    effective_count,
     fit,
     predict,
     residuals,
     soil_param,
-    weighted,
 )
 from .localise import detect, telling_apart
 from .log import CHANNELS
 from .replay import Replay
+from .screen import columns, predict_job, screen
 
 RUN_SOIL_PARAMETERS = ("friction_angle_deg", "shear_deformation_m")
 # What is tested unless the user names effects: the rover effects. The wheel's physical
 # effects (grouser, slip_sinkage, bulldozing, exit_angle) can be named with them.
 DEFAULT_LIBRARY = tuple(ROVER_EFFECTS)
 HOLDOUT_FRACTION = 1.0 / 3.0
-REFINED = 3  # how many of the best are then fitted with the soil
+REFINED = 2  # how many of the best screened are then fitted with the soil
 
 
 @dataclass
@@ -98,11 +103,25 @@ def run_log_discrepancy(replays: list[Replay], start_model: WheelModel,
         # last worker: a killed analysis leaves no process behind.
         with ProcessPoolExecutor(workers, mp_context=get_context("forkserver"),
                                  initializer=die_with, initargs=(os.getpid(),)) as pool:
-            return _run(replays, start_model, held_out, settings, pool.map)
-    return _run(replays, start_model, held_out, settings, map)
+            return _run(replays, start_model, held_out, settings, pool)
+    return _run(replays, start_model, held_out, settings, _InOrder())
 
 
-def _run(replays, start_model, held_out, settings, mapper) -> RunResult:
+class _InOrder:
+    """The executor's two calls, for one worker: each job runs here, when it is given."""
+
+    @staticmethod
+    def map(fn, jobs):
+        return [fn(job) for job in jobs]
+
+    @staticmethod
+    def submit(fn, *args):
+        future = Future()
+        future.set_result(fn(*args))
+        return future
+
+
+def _run(replays, start_model, held_out, settings, pool) -> RunResult:
     timings: dict[str, float] = {}
     t_start = time.perf_counter()
     messages: list[str] = []
@@ -126,47 +145,60 @@ def _run(replays, start_model, held_out, settings, mapper) -> RunResult:
     noise = _set_noise(data, held, raw0, period_s, settings)
     timings["replay"] = time.perf_counter() - t_start
 
-    # 2. Calibrate; the noise again from the calibrated model's residuals, which have
-    # less misfit in their differences than the start model's.
+    # 2. Calibrate (in a worker); meanwhile the other replays the screen's Jacobian at
+    # the start model's soil. Then the noise again from the calibrated model's residuals,
+    # which have less misfit in their differences than the start model's.
     settings.say("calibrating the soil on the replayed logs")
-    start_fit = RunFit(soil, start_values, float(np.sum(weighted(data, raw0) ** 2)), raw0, first)
-    baseline = fit(data, start_model, soil, start_values, base=start_fit)
+    start_fit = RunFit(soil, start_values, chi2(data, raw0), raw0, first)
+    calibration = pool.submit(fit, data, start_model, soil, start_values, start_fit)
+    at_start = columns(data, start_model, soil, start_values, library)
+    at_start.predicted = list(pool.map(predict_job, at_start.jobs))
+    baseline = calibration.result()
     noise = _set_noise(data, held, baseline.raw, period_s, settings)
-    baseline.chi2 = float(np.sum(weighted(data, baseline.raw) ** 2))
+    baseline.chi2, start_fit.chi2 = chi2(data, baseline.raw), chi2(data, raw0)
     timings["calibrate"] = time.perf_counter() - t_start
     base_p, base_dof = lack_of_fit(data, baseline)
     misfit = base_p < settings.detection_alpha
     excess = max(baseline.chi2 - base_dof, 0.0)
 
-    # 3. Detect and localise.
+    # 3. Screen every effect from the calibrated soil and from the start model's (the
+    # calibration may have leaned the soil towards what an effect does); the calibrated
+    # model over the whole logs is replayed with the Jacobian there.
+    settings.say(f"screening {', '.join(library)}")
+    at_calibrated = columns(data, start_model, soil, baseline.values, library)
+    whole, *at_calibrated.predicted = pool.map(
+        predict_job, [(data, start_model, soil, baseline.values, True), *at_calibrated.jobs])
+    baseline.predicted, baseline.full = whole, True
+    soil_fits, replayed = [baseline], [at_calibrated]
+    if start_fit.values != baseline.values:
+        soil_fits.append(start_fit)
+        replayed.append(at_start)
+    log_n = math.log(max(2.0, effective_count(data, baseline.raw)))
+    fitted = screen(data, soil, soil_fits, replayed, library, pool.map,
+                    lambda k: settings.accept_delta_bic + k * log_n)
+    timings["screen"] = time.perf_counter() - t_start
+
+    # 4. Detect and localise.
     detection = detect(data, baseline, base_p, base_dof)
     timings["detect"] = time.perf_counter() - t_start
 
-    # 4. Name: fit every effect with the soil; continue the most promising.
+    # 5. Name: the most promising are fitted with the soil until they settle, then all
+    # are judged (the long jobs first).
     base_bic = bic(data, baseline)
     base_held = held_out_raw(data, held, baseline, start_model)
-    quiet = replace(settings, progress=None)  # what goes to the workers
-    settings.say(f"fitting {', '.join(library)}")
-    # the soils the candidates start from: the calibrated one, and the start model's
-    soil_fits = [baseline] + ([start_fit] if start_fit.values != baseline.values else [])
-    fitted = list(mapper(first_pass, [(data, start_model, soil, soil_fits, name)
-                                      for name in library]))
-    timings["probe"] = time.perf_counter() - t_start
-    fitted.sort(key=lambda item: item[1].chi2)
-    promising = [k for k, (_, result) in enumerate(fitted[:REFINED])
-                 if base_bic - bic(data, result) >= settings.accept_delta_bic]
+    ranked = sorted(range(len(fitted)), key=lambda k: fitted[k][1].chi2)
+    promising = [k for k in ranked[:REFINED]
+                 if base_bic - bic(data, fitted[k][1]) >= settings.accept_delta_bic]
     if promising:
         settings.say(f"fitting {', '.join(fitted[k][0] for k in promising)} with the soil")
-    refined = list(mapper(refine, [(data, start_model, soil, soil_fits, fitted[k][1])
-                                   for k in promising]))
-    fitted = [(name, refined[promising.index(k)] if k in promising else result)
-              for k, (name, result) in enumerate(fitted)]
-    candidates = list(mapper(judge, [(data, held, start_model, baseline, base_held, base_bic,
-                                      excess, base_p, name, result, len(soil), quiet)
-                                     for name, result in fitted]))
+    context = Judging(data, held, start_model, baseline, base_held, base_bic, excess, len(soil),
+                      replace(settings, progress=None))
+    order = promising + [k for k in range(len(fitted)) if k not in promising]
+    judged = pool.map(judge, [(context, *fitted[k], k in promising) for k in order])
+    candidates = [c for _, c in sorted(zip(order, judged, strict=True), key=lambda x: x[0])]
     timings["name"] = time.perf_counter() - t_start
 
-    # 5. Verdict.
+    # 6. Verdict.
     passing = sorted((c for c in candidates if c.accepted), key=lambda c: -c.delta_bic)
     ambiguous = None
     if len(passing) >= 2 and passing[0].delta_bic - passing[1].delta_bic < settings.ambiguity_delta_bic:
