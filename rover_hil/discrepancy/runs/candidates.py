@@ -1,8 +1,8 @@
 """The candidates of the run-log workflow: each rover effect fitted, and judged by the
 acceptance rules of `rover_hil.discrepancy.runs.workflow` (its docstring states them).
 
-The jobs (`refine`, `judge`) take one tuple each, so that the workflow can
-map them over the library in worker processes as well as in its own."""
+`refine` takes one tuple, so that the workflow can map it over the candidates in worker
+processes; `judge_all` hands the replays it needs to the workflow's mapper."""
 
 from __future__ import annotations
 
@@ -19,18 +19,21 @@ from .fit import (
     RunData,
     RunFit,
     completed,
+    completion_job,
     effect_params,
     effective_count,
     fit,
+    jacobian_jobs,
     offsets,
     predict,
-    refresh_jacobian,
+    predict_job,
     residuals,
+    take_jacobian,
     weighted,
 )
 
 MIN_HELD_OUT = 20  # held-out samples a gain is judged on
-REFINE_EVALUATIONS = 8  # DFO-LS iterations of a screened candidate with the soil
+REFINE_EVALUATIONS = 5  # DFO-LS iterations of a screened candidate with the soil
 
 
 @dataclass
@@ -92,20 +95,38 @@ def held_out_gain(data: RunData, base_raw: dict, final_raw: dict, se_factor: flo
     return {"chi2_gain": gain, "se": se, "n": n, "passes": bool(gain > 0 and gain > se_factor * se)}
 
 
-def held_out_raw(data: RunData, held_out: RunData | None, fitted: RunFit,
-                  model: WheelModel) -> dict:
-    """Residuals on the held-out samples: the rest of each fitted log's replay (``fitted``
-    completed over the whole logs), or the held-out logs replayed with the fit's values.
-    Kept in ``fitted.held_raw``: computed once."""
+def held_out_job(data: RunData, held_out: RunData | None, fitted: RunFit, model: WheelModel):
+    """The replay `take_held_out` needs for ``fitted`` (a `predict_job` tuple), or None:
+    the fitted logs over their whole length, or the held-out logs."""
+    if fitted.held_raw is not None:
+        return None
+    if held_out is None:
+        return completion_job(data, model, fitted)
+    return (held_out, model, fitted.params, fitted.values, True)
+
+
+def take_held_out(data: RunData, held_out: RunData | None, fitted: RunFit, model: WheelModel,
+                  predicted=None) -> dict:
+    """Residuals on the held-out samples from `held_out_job`'s replay (replayed here if
+    not given): the rest of each fitted log's replay (``fitted`` completed over the whole
+    logs), or the held-out logs replayed with the fit's values. Kept in
+    ``fitted.held_raw``: computed once."""
     if fitted.held_raw is None:
         if held_out is None:
-            completed(data, model, fitted)
+            completed(data, model, fitted, predicted)
             fitted.held_raw = residuals(data, fitted.predicted, [~m for m in data.fit_masks])
         else:
-            fitted.held_raw = residuals(held_out, predict(held_out, model, fitted.params,
-                                                          fitted.values, full=True))
+            if predicted is None:
+                predicted = predict_job(held_out_job(data, held_out, fitted, model))
+            fitted.held_raw = residuals(held_out, predicted)
             fitted.evaluations += 1
     return fitted.held_raw
+
+
+def held_out_raw(data: RunData, held_out: RunData | None, fitted: RunFit,
+                 model: WheelModel) -> dict:
+    """`take_held_out`, replaying here what it needs."""
+    return take_held_out(data, held_out, fitted, model)
 
 
 def refine(job) -> RunFit:
@@ -159,24 +180,18 @@ class Judging:
     settings: object
 
 
-def judge(job) -> RunCandidate:
-    """The acceptance rules for one screened candidate (module docstring, step 4), after
-    fitting it with the soil (`refine`) if it is one of the most promising."""
-    context, name, result, refine_first = job
-    data, held, start_model, baseline = (context.data, context.held, context.start_model,
-                                         context.baseline)
-    base_held, base_bic, excess = context.base_held, context.base_bic, context.excess
-    n_soil, settings = context.n_soil, context.settings
-    if refine_first:
-        result = refine((data, start_model, result))
-    result = least_bias(data, start_model, result)
+def _rules(context: Judging, name: str, result: RunFit) -> RunCandidate:
+    """A candidate judged by the rules that need no more replays (ΔBIC, range, share of
+    the excess explained); its interval and held-out gain not yet known (NaN)."""
+    data, settings, n_soil = context.data, context.settings, context.n_soil
+    result = least_bias(data, context.start_model, result)
     params = effect_params(name)
-    delta_bic = base_bic - bic(data, result)
+    delta_bic = context.base_bic - bic(data, result)
     p_value, _ = lack_of_fit(data, result)
-    explained = (baseline.chi2 - result.chi2) / excess if excess > 0 else 0.0
+    excess = context.excess
+    explained = (context.baseline.chi2 - result.chi2) / excess if excess > 0 else 0.0
     values = result.values[n_soil:]
     reasons: list[str] = []
-    ci = [(math.nan, math.nan)] * len(params)
     if delta_bic < settings.accept_delta_bic:
         reasons.append(f"ΔBIC {delta_bic:.1f} < {settings.accept_delta_bic:g}")
     else:
@@ -191,22 +206,41 @@ def judge(job) -> RunCandidate:
         if explained < settings.min_explained_fraction and p_value < settings.detection_alpha:
             reasons.append(f"explains {100 * explained:.0f} % of the excess misfit and "
                            f"leaves misfit the test detects")
-    if not reasons:  # the interval, only where it can still decide: one replay a parameter
-        refresh_jacobian(data, start_model, result)
-        se = result.standard_errors()[n_soil:]
-        ci = [(v - 1.96 * s, v + 1.96 * s) for v, s in zip(values, se, strict=True)]
-        if not any(not lo <= p.neutral <= hi for p, (lo, hi) in zip(params, ci, strict=True)):
-            reasons.append("its 95 % interval includes the neutral value")
-    if reasons:  # the held-out samples cannot change the answer: not replayed
-        gain = {"chi2_gain": math.nan, "se": math.nan, "n": 0, "passes": False}
-    else:
-        gain = held_out_gain(held or data, base_held,
-                             held_out_raw(data, held, result, start_model),
-                             settings.holdout_gain_se)
-        if not gain["passes"]:
-            reasons.append("the held-out error does not fall beyond its spread")
-    return RunCandidate(name, result, delta_bic, explained, p_value, values, ci, gain, reasons)
+    return RunCandidate(name, result, delta_bic, explained, p_value, values,
+                        [(math.nan, math.nan)] * len(params),
+                        {"chi2_gain": math.nan, "se": math.nan, "n": 0, "passes": False}, reasons)
 
 
-__all__ = ["MIN_HELD_OUT", "REFINE_EVALUATIONS", "Judging", "RunCandidate", "bic", "held_out_gain",
-           "held_out_raw", "judge", "lack_of_fit", "least_bias", "refine"]
+def judge_all(context: Judging, fitted: list[tuple[str, RunFit]], mapper) -> list[RunCandidate]:
+    """The acceptance rules (module docstring, step 5) for every candidate, in the order
+    given: first those that need no replay; for each candidate they leave standing, its
+    interval (a Jacobian at the optimum, one replay a parameter) and its held-out error
+    (one replay over the whole logs), all of them handed to ``mapper`` at once."""
+    data, held, model = context.data, context.held, context.start_model
+    judged = [_rules(context, name, result) for name, result in fitted]
+    standing = [c for c in judged if not c.reasons]
+    jobs, parts = [], []
+    for c in standing:
+        more = jacobian_jobs(data, model, c.fit)
+        held_job = held_out_job(data, held, c.fit, model)
+        parts.append((len(jobs), len(more), held_job is not None))
+        jobs += [*more, *([held_job] if held_job else [])]
+    out = list(mapper(predict_job, jobs))
+    for c, (first, n, has_held) in zip(standing, parts, strict=True):
+        take_jacobian(data, c.fit, out[first:first + n])
+        se = c.fit.standard_errors()[context.n_soil:]
+        c.ci = [(v - 1.96 * s, v + 1.96 * s) for v, s in zip(c.values, se, strict=True)]
+        params = effect_params(c.name)
+        if not any(not lo <= p.neutral <= hi for p, (lo, hi) in zip(params, c.ci, strict=True)):
+            c.reasons.append("its 95 % interval includes the neutral value")
+        take_held_out(data, held, c.fit, model, out[first + n] if has_held else None)
+        c.holdout_gain = held_out_gain(held or data, context.base_held, c.fit.held_raw,
+                                       context.settings.holdout_gain_se)
+        if not c.reasons and not c.holdout_gain["passes"]:
+            c.reasons.append("the held-out error does not fall beyond its spread")
+    return judged
+
+
+__all__ = ["MIN_HELD_OUT", "REFINE_EVALUATIONS", "Judging", "RunCandidate", "bic",
+           "held_out_gain", "held_out_job", "held_out_raw", "judge_all", "lack_of_fit",
+           "least_bias", "refine", "take_held_out"]

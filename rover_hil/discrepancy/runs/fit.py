@@ -252,41 +252,70 @@ def fit(data: RunData, model: WheelModel, params: list[Param], start: list[float
     return RunFit(params, values, float(np.sum(r ** 2)), raw, predicted, None, evaluations)
 
 
-def completed(data: RunData, model: WheelModel, result: RunFit) -> RunFit:
-    """``result`` with its prediction over the whole of every log (one replay each, unless
-    it has it already); its residuals on the fitted samples are the same."""
-    if not result.full:
-        if any(n < r.log.time_s.size for n, r in zip(data.fit_rows(), data.replays,
-                                                       strict=True)):
-            result.predicted = predict(data, model, result.params, result.values, full=True)
-            result.evaluations += 1
-        result.full = True
+def predict_job(job) -> list[dict]:
+    """``predict`` on one tuple (data, model, params, values, full), for a mapper."""
+    return predict(*job)
+
+
+def whole(data: RunData, result: RunFit) -> bool:
+    """Whether ``result``'s prediction covers every log to its end."""
+    return result.full or all(n == r.log.time_s.size
+                              for n, r in zip(data.fit_rows(), data.replays, strict=True))
+
+
+def completion_job(data: RunData, model: WheelModel, result: RunFit):
+    """The replay that predicts ``result`` over the whole logs, or None if it does."""
+    return None if whole(data, result) else (data, model, result.params, result.values, True)
+
+
+def completed(data: RunData, model: WheelModel, result: RunFit, predicted=None) -> RunFit:
+    """``result`` with its prediction over the whole of every log (``predicted``, the
+    `completion_job`'s replay, or replayed here unless it has it already); its residuals
+    on the fitted samples are the same."""
+    if not whole(data, result):
+        result.predicted = predicted or predict_job(completion_job(data, model, result))
+        result.evaluations += 1
+    result.full = True
     return result
 
 
-def refresh_jacobian(data: RunData, model: WheelModel, result: RunFit) -> RunFit:
-    """The Jacobian at the optimum (for intervals): one replay per parameter, the nuisance
-    offsets held where the optimum has them (an accelerometer bias moves the reading, not
-    the offset a refit would move along with it)."""
+def _fd_steps(result: RunFit) -> list[float]:
+    steps = []
+    for p, v in zip(result.params, result.values, strict=True):
+        lo, hi = p.to_internal(p.lower), p.to_internal(p.upper)
+        h = FD_STEP * (hi - lo)
+        steps.append(h if p.to_internal(v) + h <= hi else -h)
+    return steps
+
+
+def jacobian_jobs(data: RunData, model: WheelModel, result: RunFit) -> list:
+    """The replays of the Jacobian at the optimum (for intervals): one per parameter,
+    a forward difference of ``FD_STEP`` of its range."""
     params = result.params
-    u0 = np.array([p.to_internal(v) for p, v in zip(params, result.values, strict=True)])
+    u0 = [p.to_internal(v) for p, v in zip(params, result.values, strict=True)]
+    jobs = []
+    for k, h in enumerate(_fd_steps(result)):
+        u = list(u0)
+        u[k] += h
+        jobs.append((data, model, params,
+                     [q.from_internal(x) for q, x in zip(params, u, strict=True)], False))
+    return jobs
+
+
+def take_jacobian(data: RunData, result: RunFit, predicted: list) -> RunFit:
+    """``result`` with the Jacobian from its `jacobian_jobs`' replays, the nuisance offsets
+    held where the optimum has them (an accelerometer bias moves the reading, not the
+    offset a refit would move along with it)."""
     held = offsets(data, result.predicted)
     r0 = weighted(data, residuals(data, result.predicted, fixed_offsets=held))
-    columns = []
-    for k, p in enumerate(params):
-        u = u0.copy()
-        lo, hi = p.to_internal(p.lower), p.to_internal(p.upper)
-        h = FD_STEP * (hi - lo) * (1.0 if u0[k] + FD_STEP * (hi - lo) <= hi else -1.0)
-        u[k] += h
-        values = [q.from_internal(x) for q, x in zip(params, u, strict=True)]
-        r = weighted(data, residuals(data, predict(data, model, params, values),
-                                     fixed_offsets=held))
-        columns.append((r - r0) / h)
+    columns = [(weighted(data, residuals(data, p, fixed_offsets=held)) - r0) / h
+               for p, h in zip(predicted, _fd_steps(result), strict=True)]
     result.jacobian = np.column_stack(columns) if columns else result.jacobian
-    result.evaluations += len(params)
+    result.evaluations += len(columns)
     return result
 
 
 __all__ = ["ACCEL_OFFSET_BOUND_M_S2", "OFFSET_CHANNELS", "Param", "RunData", "RunFit",
-           "candidate_names", "chi2", "completed", "effect_params", "effective_count", "fit", "noise_floor",
-           "offsets", "predict", "refresh_jacobian", "residuals", "soil_param", "weighted"]
+           "candidate_names", "chi2", "completed", "completion_job", "effect_params",
+           "effective_count", "fit", "jacobian_jobs", "noise_floor", "offsets", "predict",
+           "predict_job", "residuals", "soil_param", "take_jacobian", "weighted", "whole"]

@@ -33,14 +33,18 @@ from scipy.optimize import lsq_linear
 from rover_hil.wheel.model import WheelModel
 
 from ..parameters import set_values
-from .fit import INITIAL_STEP, Param, RunData, RunFit, effect_params, predict, residuals, weighted
+from .fit import (
+    INITIAL_STEP,
+    Param,
+    RunData,
+    RunFit,
+    effect_params,
+    predict_job,
+    residuals,
+    weighted,
+)
 
 BACKTRACK = 0.25  # of the step, where the full step made the fit worse
-
-
-def predict_job(job) -> list[dict]:
-    """``predict`` on one tuple (data, model, params, values, full), for a mapper."""
-    return predict(*job)
 
 
 def _internal(params: list[Param], values) -> np.ndarray:
@@ -52,28 +56,28 @@ def _external(params: list[Param], u) -> list[float]:
 
 
 @dataclass
-class Columns:
-    """The replays of one soil's Jacobian of the library's effects (forward differences
-    of ``INITIAL_STEP`` of each range, inwards from a bound, effects neutral): ``jobs``
-    for `predict_job`, their ``steps`` in internal units, and, once replayed, their
-    ``predicted``."""
+class SoilScreen:
+    """The screen from one soil (its ``fit``, every effect neutral): the Jacobian's
+    replays (``jobs``, their ``steps`` in internal units, once replayed ``predicted``),
+    then every candidate's linearised step (``trials``: name, its columns, the step) and
+    the replays at the full steps (``tried``)."""
 
+    fit: RunFit
     model: WheelModel
+    own: dict[str, list[Param]]
     jobs: list
     steps: list[float]
     predicted: list | None = None
+    trials: list | None = None
+    tried: list | None = None
 
 
-def _library(library: list[str]):
+def soil_screen(data: RunData, model: WheelModel, soil: list[Param], soil_fit: RunFit,
+                library: list[str]) -> SoilScreen:
+    """The screen from ``soil_fit``'s soil, its Jacobian's replays to hand to a mapper."""
+    m = set_values(model, {p.name: v for p, v in zip(soil, soil_fit.values, strict=True)})
     own = {name: effect_params(name) for name in library}
-    return own, [p for name in library for p in own[name]]
-
-
-def columns(data: RunData, model: WheelModel, soil: list[Param], soil_values,
-            library: list[str]) -> Columns:
-    """The Jacobian's replays at the soil ``soil_values`` (to hand to a mapper)."""
-    m = set_values(model, {p.name: v for p, v in zip(soil, soil_values, strict=True)})
-    _, effects = _library(library)
+    effects = [p for name in library for p in own[name]]
     u0 = _internal(effects, [p.neutral for p in effects])
     jobs, steps = [], []
     for k, p in enumerate(effects):
@@ -83,66 +87,87 @@ def columns(data: RunData, model: WheelModel, soil: list[Param], soil_values,
         u[k] += h
         jobs.append((data, m, effects, _external(effects, u), False))
         steps.append(h)
-    return Columns(m, jobs, steps)
+    return SoilScreen(soil_fit, m, own, jobs, steps)
 
 
-def screen(data: RunData, soil: list[Param], soil_fits: list[RunFit], replayed: list[Columns],
-           library: list[str], mapper, needed) -> list[tuple[str, RunFit]]:
-    """Every candidate's screened fit (module docstring), as a fit of the soil and the
-    effect, in the order of ``library``, from each soil fit and its replayed Jacobian
-    (`columns`; the first soil fit is the calibration). ``needed(k)`` is the fall in χ²
-    below the calibration's that a candidate with k parameters must reach to be accepted:
-    a step its linear model says falls short of it is not replayed."""
-    own, effects = _library(library)
-    neutral = [p.neutral for p in effects]
-    u0 = _internal(effects, neutral)
-    lower = np.array([p.to_internal(p.lower) for p in effects])
-    upper = np.array([p.to_internal(p.upper) for p in effects])
-    trials = []  # (soil index, name, its columns of the Jacobian, step)
-    for s, (soil_fit, jac) in enumerate(zip(soil_fits, replayed, strict=True)):
-        r0 = weighted(data, soil_fit.raw)
-        J = np.column_stack([(weighted(data, residuals(data, predicted)) - r0) / h
-                             for predicted, h in zip(jac.predicted, jac.steps, strict=True)])
-        first = 0
-        for name in library:
-            cols = list(range(first, first + len(own[name])))
-            first += len(own[name])
-            solution = lsq_linear(J[:, cols], -r0, method="bvls",
-                                  bounds=(lower[cols] - u0[cols], upper[cols] - u0[cols]))
-            if 2.0 * solution.cost < soil_fits[0].chi2 - needed(len(cols)):
-                trials.append((s, name, cols, solution.x))
+def linear_steps(data: RunData, screen: SoilScreen, target_chi2: float, needed) -> None:
+    """Every candidate's step from the replayed Jacobian, on the channels' present σ: the
+    bounded least-squares minimum of its linearised residuals, kept only if that
+    promises χ² below ``target_chi2 − needed(k)`` (k: the candidate's parameters)."""
+    r0 = weighted(data, screen.fit.raw)
+    J = np.column_stack([(weighted(data, residuals(data, predicted)) - r0) / h
+                         for predicted, h in zip(screen.predicted, screen.steps, strict=True)])
+    screen.trials, first = [], 0
+    for name, params in screen.own.items():
+        cols = list(range(first, first + len(params)))
+        first += len(params)
+        u0, lower, upper = _box(params)
+        solution = lsq_linear(J[:, cols], -r0, method="bvls", bounds=(lower - u0, upper - u0))
+        if 2.0 * solution.cost < target_chi2 - needed(len(cols)):
+            screen.trials.append((name, solution.x))
 
-    def fits_at(scale: float, chosen) -> list[RunFit]:
-        batch = []
-        for s, name, cols, step in chosen:
-            u = np.clip(u0[cols] + scale * step, lower[cols], upper[cols])
-            batch.append((data, replayed[s].model, own[name], _external(own[name], u), False))
-        fits = []
-        for (s, name, _, _), job, predicted in zip(chosen, batch, mapper(predict_job, batch),
-                                                   strict=True):
-            raw = residuals(data, predicted)
-            fits.append(RunFit([*soil, *own[name]], [*soil_fits[s].values, *job[3]],
-                               float(np.sum(weighted(data, raw) ** 2)), raw, predicted))
-        return fits
 
-    tried = fits_at(1.0, trials)
-    worse = [k for k, (s, *_) in enumerate(trials) if tried[k].chi2 >= soil_fits[s].chi2]
-    for k, backtracked in zip(worse, fits_at(BACKTRACK, [trials[k] for k in worse]),
-                              strict=True):
-        if backtracked.chi2 < tried[k].chi2:
-            tried[k] = backtracked
+def _box(params: list[Param]):
+    u0 = _internal(params, [p.neutral for p in params])
+    return (u0, np.array([p.to_internal(p.lower) for p in params]),
+            np.array([p.to_internal(p.upper) for p in params]))
+
+
+def trial_jobs(data: RunData, screen: SoilScreen, scale: float = 1.0, trials=None) -> list:
+    """The replays at ``scale`` of the steps (of ``trials``, by default all)."""
+    jobs = []
+    for name, step in screen.trials if trials is None else trials:
+        params = screen.own[name]
+        u0, lower, upper = _box(params)
+        jobs.append((data, screen.model, params,
+                     _external(params, np.clip(u0 + scale * step, lower, upper)), False))
+    return jobs
+
+
+def screen(data: RunData, soil: list[Param], screens: list[SoilScreen],
+           mapper) -> list[tuple[str, RunFit]]:
+    """Every candidate's screened fit (module docstring) from the ``screens`` (the first
+    from the calibration, each with its steps, `linear_steps`), as a fit of the soil and
+    the effect, in the library's order; the full steps not yet replayed are replayed,
+    then a quarter step where the full one made the fit worse than its soil's."""
+    missing = [k for k, sc in enumerate(screens) if sc.tried is None]
+    jobs = [trial_jobs(data, screens[k]) for k in missing]
+    done = iter(mapper(predict_job, [job for part in jobs for job in part]))
+    for k, part in zip(missing, jobs, strict=True):
+        screens[k].tried = [next(done) for _ in part]
+
+    def as_fit(sc: SoilScreen, name: str, job, predicted) -> RunFit:
+        raw = residuals(data, predicted)
+        return RunFit([*soil, *sc.own[name]], [*sc.fit.values, *job[3]],
+                      float(np.sum(weighted(data, raw) ** 2)), raw, predicted, evaluations=1)
+
+    tried = [(sc, name, as_fit(sc, name, job, predicted))
+             for sc in screens
+             for (name, _), job, predicted in zip(sc.trials, trial_jobs(data, sc), sc.tried,
+                                                  strict=True)]
+    worse = [k for k, (sc, _, f) in enumerate(tried) if f.chi2 >= sc.fit.chi2]
+    again = [job for k in worse
+             for job in trial_jobs(data, tried[k][0], BACKTRACK,
+                                   [t for t in tried[k][0].trials if t[0] == tried[k][1]])]
+    for k, job, predicted in zip(worse, again, mapper(predict_job, again), strict=True):
+        sc, name, first = tried[k]
+        backtracked = as_fit(sc, name, job, predicted)
+        backtracked.evaluations = 2
+        if backtracked.chi2 < first.chi2:
+            tried[k] = (sc, name, backtracked)
+        else:
+            first.evaluations = 2
+    calibrated = screens[0].fit
     result = []
-    for name in library:
-        mine = [k for k, trial in enumerate(trials) if trial[1] == name]
-        calibrated = soil_fits[0]
-        best = min((tried[k] for k in mine), key=lambda f: f.chi2, default=calibrated)
+    for name, params in screens[0].own.items():
+        mine = [f for _, n, f in tried if n == name]
+        best = min(mine, key=lambda f: f.chi2, default=calibrated)
         if best.chi2 >= calibrated.chi2:  # no better than the calibration: neutral there
-            best = RunFit([*soil, *own[name]],
-                          [*calibrated.values, *(p.neutral for p in own[name])],
+            best = RunFit([*soil, *params], [*calibrated.values, *(p.neutral for p in params)],
                           calibrated.chi2, calibrated.raw, calibrated.predicted)
-        best.evaluations = len(mine) + sum(1 for j in worse if j in mine)
+        best.evaluations = sum(f.evaluations for f in mine)  # its own, besides the Jacobians'
         result.append((name, best))
     return result
 
 
-__all__ = ["BACKTRACK", "Columns", "columns", "predict_job", "screen"]
+__all__ = ["BACKTRACK", "SoilScreen", "linear_steps", "screen", "soil_screen", "trial_jobs"]

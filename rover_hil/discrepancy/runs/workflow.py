@@ -13,7 +13,7 @@ and show the gap shrink, with the acceptance rules of the single-wheel workflow
    residual autocorrelation and residual–input cross-correlation per channel, and
    localise per channel and terrain segment and in time.
 5. Name: the ``REFINED`` screened effects that remove the most misfit are fitted with the
-   soil until DFO-LS settles (`candidates.refine`). One is accepted only if
+   soil by DFO-LS (`candidates.refine`). One is accepted only if
    ΔBIC ≥ ``accept_delta_bic``, it is not pressed against its range, it explains at
    least ``min_explained_fraction`` of the excess misfit (or leaves none the lack-of-fit
    test detects), its 95 % interval excludes its neutral value, and the error on the
@@ -28,8 +28,8 @@ and show the gap shrink, with the acceptance rules of the single-wheel workflow
    pass are replayed over the whole logs once.
 
 With ``workers`` > 1 the replays that do not depend on each other run in worker
-processes side by side: the Jacobian at the start model's soil while the calibration
-runs, the screen's replays, the refits and judging of the candidates.
+processes side by side: the screen from the start model's soil while the calibration
+runs, the screen's replays, the refits, the intervals' and held-out replays.
 """
 
 from __future__ import annotations
@@ -38,7 +38,7 @@ import math
 import os
 import time
 from concurrent.futures import Future, ProcessPoolExecutor
-from dataclasses import dataclass, replace
+from dataclasses import dataclass
 from multiprocessing import get_context
 
 import numpy as np
@@ -49,7 +49,7 @@ from rover_hil.wheel.model import WheelModel
 
 from ..settings import Settings
 from . import diagnostics as D
-from .candidates import Judging, RunCandidate, bic, held_out_raw, judge, lack_of_fit
+from .candidates import Judging, RunCandidate, bic, held_out_raw, judge_all, lack_of_fit, refine
 from .fit import (
     RunData,
     RunFit,
@@ -63,7 +63,7 @@ from .fit import (
 from .localise import detect, telling_apart
 from .log import CHANNELS
 from .replay import Replay
-from .screen import columns, predict_job, screen
+from .screen import linear_steps, predict_job, screen, soil_screen, trial_jobs
 
 RUN_SOIL_PARAMETERS = ("friction_angle_deg", "shear_deformation_m")
 # What is tested unless the user names effects: the rover effects. The wheel's physical
@@ -145,14 +145,17 @@ def _run(replays, start_model, held_out, settings, pool) -> RunResult:
     noise = _set_noise(data, held, raw0, period_s, settings)
     timings["replay"] = time.perf_counter() - t_start
 
-    # 2. Calibrate (in a worker); meanwhile the other replays the screen's Jacobian at
-    # the start model's soil. Then the noise again from the calibrated model's residuals,
-    # which have less misfit in their differences than the start model's.
+    # 2. Calibrate (in a worker); meanwhile the other replays the screen from the start
+    # model's soil (its Jacobian, then its steps). Then the noise again from the
+    # calibrated model's residuals, which have less misfit in their differences than the
+    # start model's.
     settings.say("calibrating the soil on the replayed logs")
     start_fit = RunFit(soil, start_values, chi2(data, raw0), raw0, first)
     calibration = pool.submit(fit, data, start_model, soil, start_values, start_fit)
-    at_start = columns(data, start_model, soil, start_values, library)
+    at_start = soil_screen(data, start_model, soil, start_fit, library)
     at_start.predicted = list(pool.map(predict_job, at_start.jobs))
+    linear_steps(data, at_start, start_fit.chi2, _needed(data, raw0, settings))
+    at_start.tried = list(pool.map(predict_job, trial_jobs(data, at_start)))
     baseline = calibration.result()
     noise = _set_noise(data, held, baseline.raw, period_s, settings)
     baseline.chi2, start_fit.chi2 = chi2(data, baseline.raw), chi2(data, raw0)
@@ -162,20 +165,16 @@ def _run(replays, start_model, held_out, settings, pool) -> RunResult:
     excess = max(baseline.chi2 - base_dof, 0.0)
 
     # 3. Screen every effect from the calibrated soil and from the start model's (the
-    # calibration may have leaned the soil towards what an effect does); the calibrated
-    # model over the whole logs is replayed with the Jacobian there.
+    # calibration may have leaned the soil towards what an effect does; that part ran
+    # beside the calibration, its steps on the start model's noise); the calibrated
+    # model over the whole logs is replayed with the Jacobian.
     settings.say(f"screening {', '.join(library)}")
-    at_calibrated = columns(data, start_model, soil, baseline.values, library)
+    at_calibrated = soil_screen(data, start_model, soil, baseline, library)
     whole, *at_calibrated.predicted = pool.map(
         predict_job, [(data, start_model, soil, baseline.values, True), *at_calibrated.jobs])
     baseline.predicted, baseline.full = whole, True
-    soil_fits, replayed = [baseline], [at_calibrated]
-    if start_fit.values != baseline.values:
-        soil_fits.append(start_fit)
-        replayed.append(at_start)
-    log_n = math.log(max(2.0, effective_count(data, baseline.raw)))
-    fitted = screen(data, soil, soil_fits, replayed, library, pool.map,
-                    lambda k: settings.accept_delta_bic + k * log_n)
+    linear_steps(data, at_calibrated, baseline.chi2, _needed(data, baseline.raw, settings))
+    fitted = screen(data, soil, [at_calibrated, at_start], pool.map)
     timings["screen"] = time.perf_counter() - t_start
 
     # 4. Detect and localise.
@@ -183,7 +182,7 @@ def _run(replays, start_model, held_out, settings, pool) -> RunResult:
     timings["detect"] = time.perf_counter() - t_start
 
     # 5. Name: the most promising are fitted with the soil until they settle, then all
-    # are judged (the long jobs first).
+    # are judged.
     base_bic = bic(data, baseline)
     base_held = held_out_raw(data, held, baseline, start_model)
     ranked = sorted(range(len(fitted)), key=lambda k: fitted[k][1].chi2)
@@ -191,11 +190,12 @@ def _run(replays, start_model, held_out, settings, pool) -> RunResult:
                  if base_bic - bic(data, fitted[k][1]) >= settings.accept_delta_bic]
     if promising:
         settings.say(f"fitting {', '.join(fitted[k][0] for k in promising)} with the soil")
+    refined = pool.map(refine, [(data, start_model, fitted[k][1]) for k in promising])
+    for k, result in zip(promising, refined, strict=True):
+        fitted[k] = (fitted[k][0], result)
     context = Judging(data, held, start_model, baseline, base_held, base_bic, excess, len(soil),
-                      replace(settings, progress=None))
-    order = promising + [k for k in range(len(fitted)) if k not in promising]
-    judged = pool.map(judge, [(context, *fitted[k], k in promising) for k in order])
-    candidates = [c for _, c in sorted(zip(order, judged, strict=True), key=lambda x: x[0])]
+                      settings)
+    candidates = judge_all(context, fitted, pool.map)
     timings["name"] = time.perf_counter() - t_start
 
     # 6. Verdict.
@@ -223,6 +223,13 @@ def _run(replays, start_model, held_out, settings, pool) -> RunResult:
     timings["total"] = time.perf_counter() - t_start
     return RunResult(verdict, data, held, start_model, baseline, final, candidates, accepted,
                      noise, detection, ambiguous, unexplained, settings, timings, messages)
+
+
+def _needed(data: RunData, raw: dict, settings: Settings):
+    """The fall of χ² below a fit's that a candidate of k parameters must reach to pass
+    ``accept_delta_bic``: the threshold plus k·ln(effective samples)."""
+    log_n = math.log(max(2.0, effective_count(data, raw)))
+    return lambda k: settings.accept_delta_bic + k * log_n
 
 
 def _set_noise(data: RunData, held: RunData | None, raw: dict, period_s: float,
