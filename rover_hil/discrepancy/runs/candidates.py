@@ -123,12 +123,6 @@ def take_held_out(data: RunData, held_out: RunData | None, fitted: RunFit, model
     return fitted.held_raw
 
 
-def held_out_raw(data: RunData, held_out: RunData | None, fitted: RunFit,
-                 model: WheelModel) -> dict:
-    """`take_held_out`, replaying here what it needs."""
-    return take_held_out(data, held_out, fitted, model)
-
-
 def refine(job) -> RunFit:
     """The effect and the soil together, from the screened fit (`screen`), until DFO-LS
     settles or has spent ``REFINE_EVALUATIONS`` replays beyond its first model."""
@@ -212,7 +206,7 @@ def _rules(context: Judging, name: str, result: RunFit) -> RunCandidate:
 
 
 def judge_all(context: Judging, fitted: list[tuple[str, RunFit]], mapper) -> list[RunCandidate]:
-    """The acceptance rules (module docstring, step 5) for every candidate, in the order
+    """The acceptance rules (the workflow's docstring, step 5) for every candidate, in the order
     given: first those that need no replay; for each candidate they leave standing, its
     interval (a Jacobian at the optimum, one replay a parameter) and its held-out error
     (one replay over the whole logs), all of them handed to ``mapper`` at once."""
@@ -242,5 +236,5 @@ def judge_all(context: Judging, fitted: list[tuple[str, RunFit]], mapper) -> lis
 
 
 __all__ = ["MIN_HELD_OUT", "REFINE_EVALUATIONS", "Judging", "RunCandidate", "bic",
-           "held_out_gain", "held_out_job", "held_out_raw", "judge_all", "lack_of_fit",
+           "held_out_gain", "held_out_job", "judge_all", "lack_of_fit",
            "least_bias", "refine", "take_held_out"]

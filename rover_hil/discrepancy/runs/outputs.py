@@ -17,7 +17,7 @@ from rover_hil.plant.effects import LIBRARY as ROVER_EFFECTS
 from ..errors import DiscrepancyError
 from ..parameters import set_values
 from ..report import _fmt, jsonable
-from .candidates import held_out_raw
+from .candidates import take_held_out
 from .fit import effective_count, offsets, residuals
 from .log import CHANNELS
 
@@ -35,7 +35,7 @@ def _rmse(data, raw) -> dict[str, float]:
 
 
 def _held_raw(result, fitted):
-    return held_out_raw(result.data, result.held_out, fitted, result.start_model)
+    return take_held_out(result.data, result.held_out, fitted, result.start_model)
 
 
 def final_model(result):

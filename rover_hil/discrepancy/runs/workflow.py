@@ -49,7 +49,7 @@ from rover_hil.wheel.model import WheelModel
 
 from ..settings import Settings
 from . import diagnostics as D
-from .candidates import Judging, RunCandidate, bic, held_out_raw, judge_all, lack_of_fit, refine
+from .candidates import Judging, RunCandidate, bic, judge_all, lack_of_fit, refine, take_held_out
 from .fit import (
     RunData,
     RunFit,
@@ -57,13 +57,14 @@ from .fit import (
     effective_count,
     fit,
     predict,
+    predict_job,
     residuals,
     soil_param,
 )
 from .localise import detect, telling_apart
 from .log import CHANNELS
 from .replay import Replay
-from .screen import linear_steps, predict_job, screen, soil_screen, trial_jobs
+from .screen import linear_steps, screen, soil_screen, trial_jobs
 
 RUN_SOIL_PARAMETERS = ("friction_angle_deg", "shear_deformation_m")
 # What is tested unless the user names effects: the rover effects. The wheel's physical
@@ -181,10 +182,10 @@ def _run(replays, start_model, held_out, settings, pool) -> RunResult:
     detection = detect(data, baseline, base_p, base_dof)
     timings["detect"] = time.perf_counter() - t_start
 
-    # 5. Name: the most promising are fitted with the soil until they settle, then all
+    # 5. Name: the most promising are fitted with the soil (a few DFO-LS iterations), then all
     # are judged.
     base_bic = bic(data, baseline)
-    base_held = held_out_raw(data, held, baseline, start_model)
+    base_held = take_held_out(data, held, baseline, start_model)
     ranked = sorted(range(len(fitted)), key=lambda k: fitted[k][1].chi2)
     promising = [k for k in ranked[:REFINED]
                  if base_bic - bic(data, fitted[k][1]) >= settings.accept_delta_bic]
