@@ -19,6 +19,8 @@ import pytest
 
 from protocol import DUTY_FIELDS, ExternalVelocityFlags
 from protocol.can import ERROR_COUNTERS as CAN_ERRORS
+from protocol.can import SEGMENTS as CAN_SEGMENTS
+from protocol.framing import MAX_WIRE_LEN
 from protocol.stream import ERROR_COUNTERS as SERIAL_ERRORS
 from rover_hil.fault_catalog import KINDS, parse_fault
 from rover_hil.units import WHEELS
@@ -29,6 +31,11 @@ pytestmark = pytest.mark.slow  # minutes: see docs/faults.md
 CASES = cases()
 STOPS = {"disconnect", "bus_off", "baud_mismatch", "board_silent"}
 PERIOD_S = 0.01  # the lockstep control period (telemetry rate 0)
+LONGEST_MESSAGE_BYTES = {  # on the wire: a stuffed frame; on CAN: a message's segments
+    "serial": MAX_WIRE_LEN,
+    "can": max(sum(s.layout.size for s in CAN_SEGMENTS if s.message == message)
+               for message in {s.message for s in CAN_SEGMENTS}),
+}
 
 
 @pytest.fixture(scope="module")
@@ -105,7 +112,10 @@ def test_fault(outcomes, kind, link):
               for name in r["error"].split("+")]  # a CAN row may name two counters
     for counter in SERIAL_ERRORS if link == "serial" else (*SERIAL_ERRORS, *CAN_ERRORS):
         assert errors.count(counter) == summary[counter], counter
-    assert summary["bytes_buffered"] == 0
+    # ... or held as the beginning of a message a cut interrupted (its last frames never
+    # came): less than one message.
+    held = summary["bytes_buffered"]
+    assert held == 0 or (info.cuts and held < LONGEST_MESSAGE_BYTES[link]), held
     if link == "serial":
         good = sum(int(r["bytes"]) for r in rows if r["direction"] == "rx" and r["msg_type"])
         assert summary["bytes_rx"] == good + summary["bytes_discarded"] + summary["bytes_idle"]
