@@ -59,8 +59,8 @@ def _external(params: list[Param], u) -> list[float]:
 class SoilScreen:
     """The screen from one soil (its ``fit``, every effect neutral): the Jacobian's
     replays (``jobs``, their ``steps`` in internal units, once replayed ``predicted``),
-    then every candidate's linearised step (``trials``: name, its columns, the step) and
-    the replays at the full steps (``tried``)."""
+    then the linearised steps worth replaying (``trials``: name and step, in internal
+    units) and the replays at them (``tried``)."""
 
     fit: RunFit
     model: WheelModel
