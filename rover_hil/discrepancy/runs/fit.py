@@ -279,27 +279,36 @@ def completed(data: RunData, model: WheelModel, result: RunFit, predicted=None) 
     return result
 
 
-def _fd_steps(result: RunFit) -> list[float]:
+def difference_steps(params: list[Param], values, share: float) -> list[float]:
+    """Forward-difference steps in internal units at ``values``: ``share`` of each
+    parameter's range, inwards from its upper bound."""
     steps = []
-    for p, v in zip(result.params, result.values, strict=True):
+    for p, v in zip(params, values, strict=True):
         lo, hi = p.to_internal(p.lower), p.to_internal(p.upper)
-        h = FD_STEP * (hi - lo)
+        h = share * (hi - lo)
         steps.append(h if p.to_internal(v) + h <= hi else -h)
     return steps
+
+
+def difference_jobs(data: RunData, model: WheelModel, params: list[Param], values,
+                    share: float) -> tuple[list, list[float]]:
+    """The replays (`predict_job` tuples) of a forward-difference Jacobian at ``values``,
+    one per parameter moved by its `difference_steps`, and those steps."""
+    u0 = [p.to_internal(v) for p, v in zip(params, values, strict=True)]
+    steps = difference_steps(params, values, share)
+    jobs = []
+    for k, h in enumerate(steps):
+        u = list(u0)
+        u[k] += h
+        jobs.append((data, model, params,
+                     [q.from_internal(x) for q, x in zip(params, u, strict=True)], False))
+    return jobs, steps
 
 
 def jacobian_jobs(data: RunData, model: WheelModel, result: RunFit) -> list:
     """The replays of the Jacobian at the optimum (for intervals): one per parameter,
     a forward difference of ``FD_STEP`` of its range."""
-    params = result.params
-    u0 = [p.to_internal(v) for p, v in zip(params, result.values, strict=True)]
-    jobs = []
-    for k, h in enumerate(_fd_steps(result)):
-        u = list(u0)
-        u[k] += h
-        jobs.append((data, model, params,
-                     [q.from_internal(x) for q, x in zip(params, u, strict=True)], False))
-    return jobs
+    return difference_jobs(data, model, result.params, result.values, FD_STEP)[0]
 
 
 def take_jacobian(data: RunData, result: RunFit, predicted: list) -> RunFit:
@@ -309,13 +318,15 @@ def take_jacobian(data: RunData, result: RunFit, predicted: list) -> RunFit:
     held = offsets(data, result.predicted)
     r0 = weighted(data, residuals(data, result.predicted, fixed_offsets=held))
     columns = [(weighted(data, residuals(data, p, fixed_offsets=held)) - r0) / h
-               for p, h in zip(predicted, _fd_steps(result), strict=True)]
+               for p, h in zip(predicted, difference_steps(result.params, result.values,
+                                                            FD_STEP), strict=True)]
     result.jacobian = np.column_stack(columns) if columns else result.jacobian
     result.evaluations += len(columns)
     return result
 
 
 __all__ = ["ACCEL_OFFSET_BOUND_M_S2", "OFFSET_CHANNELS", "Param", "RunData", "RunFit",
-           "candidate_names", "chi2", "completed", "completion_job", "effect_params",
+           "candidate_names", "chi2", "completed", "completion_job", "difference_jobs",
+           "difference_steps", "effect_params",
            "effective_count", "fit", "jacobian_jobs", "noise_floor", "offsets", "predict",
            "predict_job", "residuals", "soil_param", "take_jacobian", "weighted", "whole"]

@@ -38,6 +38,7 @@ from .fit import (
     Param,
     RunData,
     RunFit,
+    difference_jobs,
     effect_params,
     predict_job,
     residuals,
@@ -78,15 +79,7 @@ def soil_screen(data: RunData, model: WheelModel, soil: list[Param], soil_fit: R
     m = set_values(model, {p.name: v for p, v in zip(soil, soil_fit.values, strict=True)})
     own = {name: effect_params(name) for name in library}
     effects = [p for name in library for p in own[name]]
-    u0 = _internal(effects, [p.neutral for p in effects])
-    jobs, steps = [], []
-    for k, p in enumerate(effects):
-        lo, hi = p.to_internal(p.lower), p.to_internal(p.upper)
-        h = INITIAL_STEP * (hi - lo) * (1.0 if u0[k] + INITIAL_STEP * (hi - lo) <= hi else -1.0)
-        u = u0.copy()
-        u[k] += h
-        jobs.append((data, m, effects, _external(effects, u), False))
-        steps.append(h)
+    jobs, steps = difference_jobs(data, m, effects, [p.neutral for p in effects], INITIAL_STEP)
     return SoilScreen(soil_fit, m, own, jobs, steps)
 
 
