@@ -40,11 +40,15 @@ def die_with(pid: int, signum: int = signal.SIGTERM) -> None:
     """Called in a process that ``pid`` did not start itself, such as a worker that a
     multiprocessing fork server forked for it: this process gets ``signum`` when ``pid``
     ends. A thread waits in the kernel on the pid's file descriptor (Linux ≥ 5.3); where
-    there is none, nothing is done."""
+    there is none, nothing is done. If ``pid`` has already ended (a worker forked just
+    before the analysis was killed), the signal comes at once."""
     import threading
 
     try:
         fd = os.pidfd_open(pid)
+    except ProcessLookupError:  # it ended before this process could watch it
+        os.kill(os.getpid(), signum)
+        return
     except (AttributeError, OSError):
         return
 
